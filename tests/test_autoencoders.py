@@ -77,3 +77,17 @@ def test_gripper_descriptor_fits_the_gripper_autoencoder():
     voxels = torch.from_numpy(g["voxels"][None, None].astype(np.float32))
     z = VoxelAutoencoder(config).encode(voxels, torch.from_numpy(g["params"][None]))
     assert z.shape == (1, 8)
+
+
+def test_calibrated_threshold_recovers_the_shape_from_biased_logits():
+    """The occupancy-weighted loss biases sigmoid outputs upwards; calibration must find the threshold that undoes it
+    (here: logits shifted by +3, so everything near the shape reads > 0.5) and `occupancy` must apply it."""
+    x = boxes(4, 16, 2)
+    model = VoxelAutoencoder(AutoencoderConfig(latent_dim=4, resolution=16, side_dim=0, width=2))
+    biased = torch.where(x > 0.5, 6.0, 1.0)  # empty voxels at sigmoid(1) = 0.73, occupied at sigmoid(6)
+    model.decode = lambda z: (biased, None)
+    assert iou(biased, x).mean().item() < 0.5
+    threshold = model.calibrate_threshold(x, None, x)
+    assert 0.73 < threshold < 0.998 and float(model.threshold) == threshold
+    assert torch.equal(model.occupancy(biased), x > 0.5)
+    assert "threshold" in model.state_dict()  # saved with the weights, so a loaded encoder keeps it

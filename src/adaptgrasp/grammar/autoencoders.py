@@ -63,6 +63,9 @@ class VoxelAutoencoder(nn.Module):
             nn.ConvTranspose3d(w, 1, 4, stride=2, padding=1),
         )
         self.side_head = nn.Linear(config.latent_dim, config.side_dim) if config.side_dim else None
+        # The occupancy threshold on sigmoid(logits). The loss up-weights occupied voxels ~20x, which moves the
+        # posterior-0.5 point to sigmoid ~ w / (1 + w); `calibrate_threshold` picks it on training samples.
+        self.register_buffer("threshold", torch.tensor(0.5))
 
     def _check(self, voxels: torch.Tensor, side: torch.Tensor | None) -> None:
         r = self.config.resolution
@@ -83,6 +86,22 @@ class VoxelAutoencoder(nn.Module):
         """(occupancy logits (B, 1, r, r, r), side-vector reconstruction (B, side_dim) or None)."""
         grid = self.decoder_conv(self.decoder_head(z).view(z.shape[0], *self._bottleneck))
         return grid, (self.side_head(z) if self.side_head is not None else None)
+
+    def occupancy(self, logits: torch.Tensor) -> torch.Tensor:
+        """Boolean occupancy from decoder logits, at the calibrated threshold."""
+        return torch.sigmoid(logits) > self.threshold
+
+    @torch.no_grad()
+    def calibrate_threshold(self, voxels: torch.Tensor, side: torch.Tensor | None, target: torch.Tensor,
+                            candidates=tuple(float(t) for t in torch.linspace(0.3, 0.98, 35))) -> float:
+        """Set `threshold` to the candidate with the best mean IoU on (training) samples; returns it."""
+        was_training = self.training
+        self.eval()
+        logits, _ = self.decode(self.encode(voxels, side))
+        scores = [float(iou(logits, target, t).mean()) for t in candidates]
+        self.threshold.fill_(candidates[int(torch.tensor(scores).argmax())])
+        self.train(was_training)
+        return float(self.threshold)
 
     def forward(self, voxels: torch.Tensor, side: torch.Tensor | None = None):
         z = self.encode(voxels, side)

@@ -40,7 +40,11 @@ class FitConfig:
     input_modes: tuple[str, ...] = INPUT_MODES
     target_steps: int = 1000
     gripper_steps: int = 300
-    fusion_steps: int = 1500
+    fusion_steps: int = 4000
+    """Fusion steps per model (batch 4 x batch_size); ~110 s each here. With the lambdas at 10, 4,000 cosine-decayed
+    steps bring held-out e RMSE to ~0.03 and q to ~1 degree (1,500 constant-rate steps at lambda 1: 0.09, 2.8)."""
+    lambda_q: float = 10.0
+    lambda_E: float = 10.0
     batch_size: int = 32
     width: int = 8
     """First-layer channels of the 3-D autoencoders (0.19 s per 32-sample step at 32^3 on 2 CPU cores)."""
@@ -68,6 +72,8 @@ class FitConfig:
             raise ValueError("fit.input_modes must include 'perceived': the frozen encoder reads the snapshot")
         if not (self.lr > 0 and self.mi_temperature > 0 and self.mi_beta >= 0 and self.mi_i_max >= 0):
             raise ValueError("fit.lr and fit.mi_temperature must be > 0; fit.mi_beta and fit.mi_i_max >= 0")
+        if not (self.lambda_q >= 0 and self.lambda_E >= 0):
+            raise ValueError(f"fit.lambda_q and fit.lambda_E must be >= 0, got {self.lambda_q!r}, {self.lambda_E!r}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -132,7 +138,11 @@ def _train_autoencoder(run: _Run, name: str, model: VoxelAutoencoder, inputs, ta
             _save_atomic({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "step": step,
                           "losses": losses, "rng": rng.bit_generator.state}, path)
     bar.close()
-    metrics = {"final_loss": float(np.mean(losses[-20:])), **eval_fn(model), "losses": losses}
+    calibration = rng.choice(n, size=min(256, n), replace=False)
+    threshold = model.calibrate_threshold(
+        torch.from_numpy(inputs[calibration].astype(np.float32))[:, None], torch.from_numpy(sides[calibration]),
+        torch.from_numpy(targets[calibration].astype(np.float32))[:, None])
+    metrics = {"final_loss": float(np.mean(losses[-20:])), "threshold": threshold, **eval_fn(model), "losses": losses}
     for key, value in metrics.items():
         if isinstance(value, float):
             run.writer.add_scalar(f"{name}/{key}", value, step)
@@ -149,7 +159,7 @@ def _held_out_iou(model: VoxelAutoencoder, inputs, targets, sides) -> float:
         y = torch.from_numpy(targets[start:start + 64].astype(np.float32))[:, None]
         z = model.encode(x, torch.from_numpy(sides[start:start + 64]))
         logits, _ = model.decode(z)
-        scores.append(iou(logits, y))
+        scores.append(iou(logits, y, float(model.threshold)))
     model.train()
     return float(torch.cat(scores).mean())
 
@@ -196,6 +206,7 @@ def _train_fusion(run: _Run, name: str, fusion: FusionAutoencoder, train: dict, 
     mi = MIRegularizer(4, fusion.config.d_s + d_e, temperature=config.mi_temperature, i_max=config.mi_i_max,
                        beta=config.mi_beta, critic_steps=config.critic_steps)
     optimizer = torch.optim.Adam(fusion.parameters(), lr=config.lr)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, config.fusion_steps)
     i_nce_before = _held_out_infonce(fusion, train, held, config)
     rng = np.random.default_rng([config.seed, 7])
     n = len(train["z_T"])
@@ -213,6 +224,7 @@ def _train_fusion(run: _Run, name: str, fusion: FusionAutoencoder, train: dict, 
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
+        schedule.step()
         i_nce.append(float(estimate))
         for key, value in terms.items():
             run.writer.add_scalar(f"{name}/{key}", value, step)
@@ -300,7 +312,8 @@ def fit(out_dir, config: FitConfig = FitConfig(), progress: bool = True) -> dict
     fusion_train, fusion_held = fusion_inputs(train), fusion_inputs(held_objects)
     metrics["fusion"], artifacts = {}, {}
     for variant, inject in (("latent_env", True), ("latent", False)):
-        fusion = FusionAutoencoder(FusionConfig(d_T=d_T, d_G=config.gripper_latent, inject_env=inject))
+        fusion = FusionAutoencoder(FusionConfig(d_T=d_T, d_G=config.gripper_latent, inject_env=inject,
+                                           lambda_q=config.lambda_q, lambda_E=config.lambda_E))
         fm = _train_fusion(run, f"fusion_{variant}", fusion, fusion_train, fusion_held, config)
         metrics["fusion"][variant] = {k: v for k, v in fm.items() if k != "I_nce"}
         encoder = GrammarEncoder(target, gripper, fusion, grid=config.data.grid, fill=config.data.fill)
@@ -348,7 +361,7 @@ def _figures(out: Path, targets: dict, held: dict, held_sides, config: FitConfig
             with torch.no_grad():
                 x = torch.from_numpy(held["perceived"][i:i + 1].astype(np.float32))[:, None]
                 logits, _ = model.decode(model.encode(x, torch.from_numpy(held_sides[i:i + 1])))
-            panels.append((f"{d}-D", (torch.sigmoid(logits)[0, 0] > 0.5).numpy()))
+            panels.append((f"{d}-D", model.occupancy(logits)[0, 0].numpy()))
         for col, (title, grid) in enumerate(panels):
             ax = fig.add_subplot(len(picks), len(panels), row * len(panels) + col + 1, projection="3d")
             ax.voxels(grid, facecolors="#d9603b", edgecolor="none")
