@@ -9,6 +9,8 @@ from typing import Annotated, Literal, Union
 
 import tyro
 
+from adaptgrasp.learning.config import TrainConfig
+
 
 @dataclass
 class Demo:
@@ -129,8 +131,10 @@ class GrammarFit:
     episodes: int = 3000
     """Training samples (one per benchmark episode)."""
     held_out_episodes: int = 300
-    target_steps: int = 1000
-    fusion_steps: int = 1500
+    target_steps: int | None = None
+    """Steps per target autoencoder (default: FitConfig's, 1,000)."""
+    fusion_steps: int | None = None
+    """Steps per fusion model (default: FitConfig's, 4,000)."""
     seed: int = 0
 
 
@@ -142,12 +146,55 @@ class Grammar:
     options: tyro.conf.OmitArgPrefixes[GrammarFit] = field(default_factory=GrammarFit)
 
 
+@dataclass
+class Train:
+    """Soft Actor-Critic on one observation variant (`--variant latent_env|latent|visual|state`): progress bar,
+    TensorBoard (SB3 scalar names + eval/*), episodes.csv, atomic checkpoints with the replay buffer, --resume."""
+
+    out: str
+    """Run folder (a new one; an existing run is continued only with --resume)."""
+    config: tyro.conf.OmitArgPrefixes[TrainConfig] = field(default_factory=TrainConfig)
+    resume: bool = False
+    """Continue the run in --out from its latest checkpoint (same options required)."""
+
+
+@dataclass
+class Report:
+    """The paper's summary table (Markdown, CSV, JSON; mean +- std and bootstrap 95 % intervals across seeds) and
+    its 4 x 3 learning-curve figure (PNG, PDF), from the logs of finished or running training runs."""
+
+    runs: tyro.conf.Positional[list[str]]
+    """Training run folders (any variants and seeds; grouped by the variant in their config.json)."""
+    out: str = "outputs/report"
+    window: int = 100
+    """Rolling-success window, episodes."""
+    log_every: int = 1000
+    """Steps between logged points of the success trace (what N_tau and N_first are computed on)."""
+
+
+@dataclass
+class Reproduce:
+    """The main job: build what is missing (grammar artifacts), train every variant over several seeds, write the
+    report. Resumes where it stopped. Presets: smoke (minutes), default (<= 3 h on 2 CPU cores), paper."""
+
+    preset: Literal["smoke", "default", "paper"] = "default"
+    out: str | None = None
+    """Root folder (default outputs/reproduce_<preset>): grammar/, runs/<variant>_seed<k>/, report/."""
+    variants: tuple[str, ...] = ()
+    """Only these variants (default: the preset's)."""
+    seeds: tuple[int, ...] = ()
+    """Only these seeds (default: the preset's)."""
+
+
 Command = Union[
     Annotated[Demo, tyro.conf.subcommand("demo")],
     Annotated[Scripted, tyro.conf.subcommand("scripted")],
     Annotated[Data, tyro.conf.subcommand("data")],
     Annotated[Bench, tyro.conf.subcommand("bench")],
     Annotated[Grammar, tyro.conf.subcommand("grammar")],
+    Annotated[Train, tyro.conf.subcommand("train")],
+    Annotated[Report, tyro.conf.subcommand("report")],
+    Annotated[Reproduce, tyro.conf.subcommand("reproduce")],
 ]
 
 
@@ -248,8 +295,9 @@ def _grammar(cmd: Grammar) -> int:
     from adaptgrasp.grammar.train import FitConfig, fit
 
     o = cmd.options
+    steps = {k: v for k, v in (("target_steps", o.target_steps), ("fusion_steps", o.fusion_steps)) if v is not None}
     config = FitConfig(data=DatasetConfig(episodes=o.episodes, held_out_episodes=o.held_out_episodes, seed=o.seed),
-                       target_steps=o.target_steps, fusion_steps=o.fusion_steps, seed=o.seed)
+                       seed=o.seed, **steps)
     metrics = fit(o.out, config)
     for name, m in metrics["targets"].items():
         print(f"{name:<26} held-out IoU {m['held_out_iou']:.3f}")
@@ -258,6 +306,37 @@ def _grammar(cmd: Grammar) -> int:
               f"cond(A) {m['condition_A']:.2f}  held-out I_NCE {m['I_nce_held_out_before']:.3f} -> "
               f"{m['I_nce_held_out_after']:.3f}")
     print(f"artifacts in {o.out}/artifacts, metrics in {o.out}/metrics.json, figures in {o.out}/figures")
+    return 0
+
+
+def _train(cmd: Train) -> int:
+    from adaptgrasp.learning.train import train
+
+    summary = train(cmd.out, cmd.config, resume=cmd.resume)
+    e = summary["final_eval"]
+    print(f"{summary['variant']} seed {summary['seed']}: {summary['steps']} steps; final evaluation over "
+          f"{e['episodes']} held-out seeds: success {e['success_once']:.3f}, mean reward {e['mean_reward']:.2f}")
+    print(f"logs in {cmd.out} (episodes.csv, eval.csv, tensorboard/); policy in {cmd.out}/final/model.zip")
+    return 0
+
+
+def _report(cmd: Report) -> int:
+    from pathlib import Path
+
+    from adaptgrasp.evaluation.report import report
+
+    report(cmd.runs, cmd.out, cmd.window, cmd.log_every)
+    print(Path(cmd.out, "summary.md").read_text())
+    print(f"wrote {cmd.out}/summary.{{md,csv,json}} and {cmd.out}/learning_curves.{{png,pdf}}")
+    return 0
+
+
+def _reproduce(cmd: Reproduce) -> int:
+    from adaptgrasp.reproduce import reproduce
+
+    result = reproduce(cmd.preset, cmd.out, variants=cmd.variants or None, seeds=cmd.seeds or None)
+    print(result["summary_md"])
+    print(f"report in {result['report']}")
     return 0
 
 
@@ -282,7 +361,8 @@ def main(argv: list[str] | None = None) -> int:
     _COMMAND_LINE = " ".join(["adaptgrasp", *argv])
     cmd = tyro.cli(Command, args=argv, prog="adaptgrasp", description=__doc__,
                    config=(tyro.conf.OmitSubcommandPrefixes,))
-    handlers = {Demo: _demo, Scripted: _scripted, Data: _data, Bench: _bench, Grammar: _grammar}
+    handlers = {Demo: _demo, Scripted: _scripted, Data: _data, Bench: _bench, Grammar: _grammar, Train: _train,
+                Report: _report, Reproduce: _reproduce}
     try:
         return handlers[type(cmd)](cmd)
     except ValueError as error:  # bad input: a clear message, no traceback

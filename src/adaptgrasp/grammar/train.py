@@ -112,12 +112,14 @@ def _train_autoencoder(run: _Run, name: str, model: VoxelAutoencoder, inputs, ta
     path = run.out / "checkpoints" / f"{name}.pt"
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     rng = np.random.default_rng([config.seed, zlib.crc32(name.encode())])
-    step, losses = 0, []
+    step, losses, wall = 0, [], 0.0
     if path.exists():  # resume mid-stage
         state = torch.load(path, weights_only=False)
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         step, losses, rng.bit_generator.state = state["step"], state["losses"], state["rng"]
+        wall = state.get("wall_s", 0.0)
+    started = time.perf_counter() - wall  # stage wall time, summed over resumed runs
     bar = run.bar(steps, step, name)
     n = len(inputs)
     while step < steps:
@@ -136,13 +138,15 @@ def _train_autoencoder(run: _Run, name: str, model: VoxelAutoencoder, inputs, ta
         bar.update()
         if step % config.checkpoint_every == 0 or step == steps:
             _save_atomic({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "step": step,
-                          "losses": losses, "rng": rng.bit_generator.state}, path)
+                          "losses": losses, "rng": rng.bit_generator.state,
+                          "wall_s": time.perf_counter() - started}, path)
     bar.close()
     calibration = rng.choice(n, size=min(256, n), replace=False)
     threshold = model.calibrate_threshold(
         torch.from_numpy(inputs[calibration].astype(np.float32))[:, None], torch.from_numpy(sides[calibration]),
         torch.from_numpy(targets[calibration].astype(np.float32))[:, None])
-    metrics = {"final_loss": float(np.mean(losses[-20:])), "threshold": threshold, **eval_fn(model), "losses": losses}
+    metrics = {"final_loss": float(np.mean(losses[-20:])), "threshold": threshold, **eval_fn(model),
+               "wall_s": time.perf_counter() - started, "losses": losses}
     for key, value in metrics.items():
         if isinstance(value, float):
             run.writer.add_scalar(f"{name}/{key}", value, step)
@@ -207,6 +211,7 @@ def _train_fusion(run: _Run, name: str, fusion: FusionAutoencoder, train: dict, 
                        beta=config.mi_beta, critic_steps=config.critic_steps)
     optimizer = torch.optim.Adam(fusion.parameters(), lr=config.lr)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, config.fusion_steps)
+    started = time.perf_counter()
     i_nce_before = _held_out_infonce(fusion, train, held, config)
     rng = np.random.default_rng([config.seed, 7])
     n = len(train["z_T"])
@@ -238,6 +243,7 @@ def _train_fusion(run: _Run, name: str, fusion: FusionAutoencoder, train: dict, 
     metrics = {"e_rmse": e_rmse, "q_error_deg": q_deg,
                "I_nce_held_out_before": i_nce_before, "I_nce_held_out_after": _held_out_infonce(fusion, train, held, config),
                "I_nce_training_critic_final": float(np.mean(i_nce[-20:])), "condition_A": fusion.condition_number(),
+               "wall_s": time.perf_counter() - started,
                "I_nce": i_nce}
     _save_atomic({"model": fusion.state_dict(), "metrics": metrics}, done_path)
     return metrics

@@ -15,12 +15,15 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 
-def _worker(remote, parent_remote, n_envs: int, env_kwargs: dict) -> None:
+def _worker(remote, parent_remote, n_envs: int, env_fn, env_kwargs: dict) -> None:
+    import torch
+
     import adaptgrasp  # noqa: F401  (registers the task in a fresh process)
     from adaptgrasp.sim.task import GraspLiftEnv
 
+    torch.set_num_threads(1)  # a frozen encoder in every worker must not fight the learner for the cores
     parent_remote.close()
-    envs = [GraspLiftEnv(**env_kwargs) for _ in range(n_envs)]
+    envs = [(env_fn or GraspLiftEnv)(**env_kwargs) for _ in range(n_envs)]
     seeds: list[int | None] = [None] * n_envs
     try:
         while True:
@@ -64,16 +67,19 @@ def _worker(remote, parent_remote, n_envs: int, env_kwargs: dict) -> None:
 
 class BatchedSubprocVecEnv(VecEnv):
     """`n_workers` processes, each stepping `envs_per_worker` GraspLiftEnvs; SB3 VecEnv semantics (auto-reset,
-    `terminal_observation` in info). `seed(s)` gives sub-environment i the seed s + i, as SB3 does."""
+    `terminal_observation` in info). `seed(s)` gives sub-environment i the seed s + i, as SB3 does.
+
+    `env_fn` (an importable, picklable callable, default GraspLiftEnv) builds each environment from `env_kwargs`,
+    e.g. an observation-variant wrapper."""
 
     def __init__(self, n_workers: int = 2, envs_per_worker: int = 4, start_method: str = "forkserver",
-                 **env_kwargs):
+                 env_fn=None, **env_kwargs):
         for name, value in (("n_workers", n_workers), ("envs_per_worker", envs_per_worker)):
             if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= 256:
                 raise ValueError(f"{name} must be an integer in [1, 256], got {value!r}")
         from adaptgrasp.sim.task import GraspLiftEnv
 
-        probe = GraspLiftEnv(**env_kwargs)  # validates the configuration here, before any process starts
+        probe = (env_fn or GraspLiftEnv)(**env_kwargs)  # validates the configuration here, before any process starts
         observation_space, action_space = probe.observation_space, probe.action_space
         probe.close()
         self.envs_per_worker = envs_per_worker
@@ -81,7 +87,7 @@ class BatchedSubprocVecEnv(VecEnv):
         self.remotes, self.processes = [], []
         for _ in range(n_workers):
             remote, worker_remote = context.Pipe()
-            process = context.Process(target=_worker, args=(worker_remote, remote, envs_per_worker, env_kwargs),
+            process = context.Process(target=_worker, args=(worker_remote, remote, envs_per_worker, env_fn, env_kwargs),
                                       daemon=True)
             process.start()
             worker_remote.close()
@@ -91,8 +97,10 @@ class BatchedSubprocVecEnv(VecEnv):
         self.closed = False
         super().__init__(n_workers * envs_per_worker, observation_space, action_space)
 
-    def _stack(self, observations: Sequence[dict]) -> dict[str, np.ndarray]:
-        return {key: np.stack([obs[key] for obs in observations]) for key in observations[0]}
+    def _stack(self, observations: Sequence) -> dict[str, np.ndarray] | np.ndarray:
+        if isinstance(observations[0], dict):
+            return {key: np.stack([obs[key] for obs in observations]) for key in observations[0]}
+        return np.stack(observations)
 
     def reset(self):
         for remote in self.remotes:

@@ -1,0 +1,220 @@
+"""`adaptgrasp report`: the paper's summary table and 4 x 3 learning-curve grid, from training logs only.
+
+Reads each run folder's config.json (variant, seed), episodes.csv (every finished training episode) and the
+TensorBoard scalars (train/actor_loss, train/critic_loss). The success trace is the paper's rolling success S(n)
+(window 100 episodes), logged every `log_every` steps as TensorBoard would show it; N_tau and N_first are computed
+on that logged trace (Eq. time_to_threshold).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from adaptgrasp.metrics import bootstrap_ci, first_crossing, rolling_success, smooth, time_to_threshold
+
+VARIANT_ORDER = ("latent_env", "latent", "visual", "state")
+VARIANT_TITLES = {"latent_env": "Latent+Env", "latent": "Latent-only", "visual": "One-shot visual",
+                  "state": "State (privileged)"}
+COLUMNS = ("steps", "S_max", "S_final_smoothed", "S_mean_last_10pct", "N_first_0.95", "N_0.95_W50k",
+           "N_0.95_W200k", "R_final")
+
+
+def _read_episodes(run: Path) -> dict[str, np.ndarray]:
+    path = run / "episodes.csv"
+    if not path.exists():
+        raise ValueError(f"{run} has no episodes.csv: not a training run folder (or it has not finished an episode)")
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    return {"step": np.array([float(r["step"]) for r in rows]),
+            "success": np.array([float(r["success"]) for r in rows]),
+            "return": np.array([float(r["return"]) for r in rows])}
+
+
+def _read_scalars(run: Path, tags=("train/actor_loss", "train/critic_loss")) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = {tag: (np.zeros(0), np.zeros(0)) for tag in tags}
+    for events in sorted((run / "tensorboard").rglob("events.out.tfevents.*")):
+        accumulator = EventAccumulator(str(events), size_guidance={"scalars": 0})
+        accumulator.Reload()
+        for tag in tags:
+            if tag in accumulator.Tags().get("scalars", []):
+                values = accumulator.Scalars(tag)
+                steps = np.array([v.step for v in values], float)
+                vals = np.array([v.value for v in values], float)
+                out[tag] = (np.concatenate([out[tag][0], steps]), np.concatenate([out[tag][1], vals]))
+    for tag, (steps, vals) in out.items():  # a resumed run writes a second event file; keep the latest per step
+        order = np.argsort(steps, kind="stable")
+        steps, vals = steps[order], vals[order]
+        keep = np.r_[steps[1:] != steps[:-1], True] if len(steps) else np.zeros(0, bool)
+        out[tag] = (steps[keep], vals[keep])
+    return out
+
+
+def _logged(steps: np.ndarray, values: np.ndarray, every: int, total: float) -> tuple[np.ndarray, np.ndarray]:
+    """The value at the last event <= each logging step (what a scalar logged every `every` steps shows)."""
+    grid = np.arange(every, total + 1, every, dtype=float)
+    index = np.searchsorted(steps, grid, side="right") - 1
+    ok = index >= 0
+    return grid[ok], values[index[ok]]
+
+
+def run_summary(run, window: int = 100, log_every: int = 1000) -> dict:
+    """The summary-table row of one run, plus the traces the figure draws."""
+    run = Path(run)
+    config = json.loads((run / "config.json").read_text())
+    episodes = _read_episodes(run)
+    total = float(config.get("total_steps", episodes["step"][-1] if len(episodes["step"]) else 0))
+    total = max(total if len(episodes["step"]) == 0 else min(total, _last_step(run, episodes)), 0)
+    ep_steps, rates = rolling_success(episodes["step"], episodes["success"], window)
+    steps, success = _logged(ep_steps, rates, log_every, total)
+    _, returns = rolling_success(episodes["step"], episodes["return"], window)  # a rolling mean, like ep_rew_mean
+    r_steps, ret = _logged(ep_steps, returns, log_every, total)
+    last = steps >= 0.9 * total
+    row = {
+        "variant": config["variant"], "seed": config["seed"], "run": run.name,
+        "steps": float(total),
+        "S_max": float(success.max()) if len(success) else math.nan,
+        "S_final_smoothed": float(smooth(success)[-1]) if len(success) else math.nan,
+        "S_mean_last_10pct": float(success[last].mean()) if last.any() else math.nan,
+        "N_first_0.95": first_crossing(steps, success, 0.95),
+        "N_0.95_W50k": time_to_threshold(steps, success, 0.95, 50_000),
+        "N_0.95_W200k": time_to_threshold(steps, success, 0.95, 200_000),
+        "R_final": float(episodes["return"][-window:].mean()) if len(episodes["return"]) else math.nan,
+    }
+    losses = _read_scalars(run)
+    traces = {"success": (steps, success), "return": (r_steps, ret),
+              "actor_loss": losses["train/actor_loss"], "critic_loss": losses["train/critic_loss"]}
+    return {"row": row, "traces": traces}
+
+
+def _last_step(run: Path, episodes) -> float:
+    """Steps actually trained: the latest checkpoint's step when present, else the last episode's end."""
+    from adaptgrasp.learning.train import latest_checkpoint
+
+    checkpoint = latest_checkpoint(run)
+    if checkpoint is not None:
+        return float(json.loads((checkpoint / "state.json").read_text())["step"])
+    return float(episodes["step"][-1])
+
+
+def _aggregate(rows: list[dict]) -> dict:
+    """Per column: mean, std and a bootstrap 95 % interval across seeds; N columns also count the runs reaching it."""
+    out = {"variant": rows[0]["variant"], "seeds": len(rows)}
+    for column in COLUMNS:
+        values = [r[column] for r in rows]
+        finite = [v for v in values if v is not None and math.isfinite(v)]
+        entry = {"mean": float(np.mean(finite)) if finite else None,
+                 "std": float(np.std(finite, ddof=1)) if len(finite) > 1 else (0.0 if finite else None),
+                 "ci95": list(bootstrap_ci(finite)) if finite else None,
+                 "per_seed": values}
+        if column.startswith("N_"):
+            entry["reached"] = f"{len(finite)}/{len(values)}"
+            entry["median"] = float(np.median(finite)) if len(finite) == len(values) else None
+        out[column] = entry
+    return out
+
+
+def _cell(entry: dict, column: str) -> str:
+    if entry["mean"] is None:
+        return "--" + (f" (0/{len(entry['per_seed'])})" if column.startswith("N_") else "")
+    scale, unit = (1e6, "M") if column.startswith("N_") or column == "steps" else (1.0, "")
+    mean, std = entry["mean"] / scale, (entry["std"] or 0.0) / scale
+    text = f"{mean:.3g}{unit}" if column == "steps" else f"{mean:.3f}{unit} +- {std:.3f}"
+    if column != "steps" and entry["ci95"] is not None and len(entry["per_seed"]) > 1:
+        lo, hi = (v / scale for v in entry["ci95"])
+        text += f" [{lo:.3f}, {hi:.3f}]"
+    if column.startswith("N_") and entry["reached"] != f"{len(entry['per_seed'])}/{len(entry['per_seed'])}":
+        text += f" ({entry['reached']} seeds)"
+    return text
+
+
+def report(run_dirs, out_dir, window: int = 100, log_every: int = 1000) -> dict:
+    """Write summary.{md,csv,json} and learning_curves.{png,pdf} into out_dir; returns the JSON summary."""
+    runs = [Path(r) for r in run_dirs]
+    if not runs:
+        raise ValueError("report needs at least one run folder")
+    for run in runs:
+        if not (run / "config.json").exists():
+            raise ValueError(f"{run} is not a training run folder (no config.json)")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    per_variant: dict[str, list] = defaultdict(list)
+    for run in runs:
+        summary = run_summary(run, window, log_every)
+        per_variant[summary["row"]["variant"]].append(summary)
+    variants = [v for v in VARIANT_ORDER if v in per_variant]
+    table = {v: _aggregate([s["row"] for s in per_variant[v]]) for v in variants}
+    result = {"window_episodes": window, "log_every_steps": log_every, "tau": 0.95, "variants": table,
+              "runs": [s["row"] for v in variants for s in per_variant[v]]}
+    (out / "summary.json").write_text(json.dumps(result, indent=1))
+
+    header = ["variant", "seeds", *COLUMNS]
+    with (out / "summary.csv").open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["variant", "seed", *COLUMNS])
+        for row in result["runs"]:
+            writer.writerow([row["variant"], row["seed"], *("" if row[c] is None else row[c] for c in COLUMNS)])
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for v in variants:
+        lines.append("| " + " | ".join([VARIANT_TITLES[v], str(table[v]["seeds"]),
+                                        *(_cell(table[v][c], c) for c in COLUMNS)]) + " |")
+    legend = (f"\nS: rolling success over {window} episodes, logged every {log_every} steps; mean +- std across seeds "
+              "[bootstrap 95 % interval]; N_first_0.95: first logged step with S >= 0.95; N_0.95_W: sustained "
+              "time-to-threshold (Eq. time_to_threshold) with sustain window W; R_final: mean return of the last "
+              f"{window} episodes.\n")
+    (out / "summary.md").write_text("\n".join(lines) + "\n" + legend)
+    _figure(per_variant, variants, out)
+    return result
+
+
+def _band(traces: list[tuple[np.ndarray, np.ndarray]]):
+    """Mean and std across seeds on a common step grid (each trace interpolated, only where all cover it)."""
+    traces = [(s, v) for s, v in traces if len(s) > 1]
+    if not traces:
+        return None
+    top = min(s[-1] for s, _ in traces)
+    grid = np.linspace(max(s[0] for s, _ in traces), top, 200)
+    values = np.stack([np.interp(grid, s, smooth(v)) for s, v in traces])
+    return grid, values.mean(0), values.std(0)
+
+
+def _figure(per_variant: dict, variants: list[str], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = (("success", "success rate"), ("return", "mean return"), ("actor_loss", "actor loss"),
+            ("critic_loss", "critic loss"))
+    fig, axes = plt.subplots(len(rows), len(variants), figsize=(3.6 * len(variants), 2.4 * len(rows)),
+                             squeeze=False, sharex="col")
+    for col, variant in enumerate(variants):
+        runs = per_variant[variant]
+        for row, (key, label) in enumerate(rows):
+            ax = axes[row][col]
+            band = _band([r["traces"][key] for r in runs])
+            if band is not None:
+                grid, mean, std = band
+                ax.plot(grid / 1e3, mean, color=f"C{col}", lw=1.5)
+                if len(runs) > 1:
+                    ax.fill_between(grid / 1e3, mean - std, mean + std, color=f"C{col}", alpha=0.25, lw=0)
+            if key == "success":
+                ax.set_ylim(-0.02, 1.02)
+                ax.axhline(0.95, color="0.5", lw=0.8, ls="--")
+                ax.set_title(f"{VARIANT_TITLES[variant]} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+            if col == 0:
+                ax.set_ylabel(label)
+            if row == len(rows) - 1:
+                ax.set_xlabel("environment steps (k)")
+            ax.grid(alpha=0.3)
+    fig.tight_layout()
+    for suffix in ("png", "pdf"):
+        fig.savefig(out / f"learning_curves.{suffix}", dpi=130)
+    plt.close(fig)

@@ -1,0 +1,85 @@
+"""Configuration of a training run (light: importable by the command line without torch or MuJoCo)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Literal
+
+VARIANTS = ("latent", "latent_env", "visual", "state")
+"""Observation variants (paper Sec. 7.1, plus the privileged `state` reference); see learning.variants."""
+
+
+@dataclass(frozen=True)
+class TaskOptions:
+    """The benchmark configuration trained on (the rest of TaskConfig keeps its defaults)."""
+
+    randomize_physics: bool = True
+    """Draw physics per episode from the paper's ranges (False: nominal physics)."""
+    object_ids: tuple[str, ...] = ()
+    """Restrict targets to these ids ('family/seed'); empty: the default training pool."""
+    gripper_ids: tuple[int, ...] = ()
+    """Restrict grippers to these morphology ids; empty: the 100 training morphologies."""
+    horizon: int = 50
+
+    def task_config(self):
+        from adaptgrasp.sim.task import TaskConfig
+
+        return TaskConfig(randomize_physics=self.randomize_physics, object_ids=self.object_ids,
+                          gripper_ids=self.gripper_ids, horizon=self.horizon)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One SAC run: the paper's SAC (automatic entropy tuning, lr 3e-4) with the short-horizon settings that make
+    dense-reward grasping learn fast (ManiSkill's SAC baseline style: gamma 0.8, tau 0.01, 8 environments,
+    0.5 updates per environment step)."""
+
+    variant: Literal["latent", "latent_env", "visual", "state"] = "latent_env"
+    """Observation variant: latent ([z_0||p], 35-D), latent_env ([z_0||p||e], 43-D), visual, state (privileged)."""
+    seed: int = 0
+    total_steps: int = 300_000
+    """Environment steps (summed over the vectorized environments)."""
+    grammar: str = "outputs/grammar"
+    """A finished `adaptgrasp grammar fit` folder (latent variants only)."""
+    n_envs: int = 8
+    """Environments, stepped in one worker process beside the learner."""
+    gradient_steps: int = 4
+    """SAC updates per vectorized step (update-to-data ratio gradient_steps / n_envs)."""
+    learning_rate: float = 3e-4
+    batch_size: int = 256
+    buffer_size: int = 500_000
+    learning_starts: int = 4_000
+    gamma: float = 0.8
+    """Discount. The dense reward pays progress every step, so a short effective horizon (~5 steps) learns faster
+    than SB3's 0.99 (see SPEC sec. 6)."""
+    tau: float = 0.01
+    net_arch: tuple[int, ...] = (256, 256)
+    visual_features: int = 32
+    """d_v of the visual variant's CNN."""
+    eval_every: int = 20_000
+    eval_episodes: int = 50
+    checkpoint_every: int = 50_000
+    task: TaskOptions = field(default_factory=TaskOptions)
+
+    def __post_init__(self):
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
+        for name, low in (("seed", 0), ("total_steps", 1), ("n_envs", 1), ("gradient_steps", 1),
+                          ("batch_size", 1), ("buffer_size", 1), ("learning_starts", 0), ("visual_features", 1),
+                          ("eval_every", 1), ("eval_episodes", 1), ("checkpoint_every", 1)):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise ValueError(f"train.{name} must be an integer >= {low}, got {value!r}")
+        if self.n_envs > 64:
+            raise ValueError(f"train.n_envs must lie in [1, 64], got {self.n_envs}")
+        if not (0 < self.learning_rate <= 1):
+            raise ValueError(f"train.learning_rate must lie in (0, 1], got {self.learning_rate}")
+        if not (0 < self.gamma < 1) or not (0 < self.tau <= 1):
+            raise ValueError(f"train.gamma must lie in (0, 1) and train.tau in (0, 1], got {self.gamma}, {self.tau}")
+        if not self.net_arch or any(w < 1 for w in self.net_arch):
+            raise ValueError(f"train.net_arch must be positive layer widths, got {self.net_arch!r}")
+
+    def to_dict(self) -> dict:
+        return json.loads(json.dumps(dataclasses.asdict(self)))

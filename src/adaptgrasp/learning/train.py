@@ -1,0 +1,333 @@
+"""`adaptgrasp train`: Soft Actor-Critic (Stable-Baselines3) on one observation variant, resumable.
+
+Run folder
+    config.json          the resolved TrainConfig (a resume must match it)
+    episodes.csv         one row per finished training episode: step, success, return, length, failure
+    eval.csv             one row per periodic evaluation: step, success_once, success_at_end, mean_reward
+    tensorboard/         SB3's scalars (rollout/*, train/*, time/fps) plus eval/*, hyperparameters at start
+    checkpoints/latest   the newest complete checkpoint: model.zip (policy, critics, optimizers, entropy
+                         coefficient), replay.pkl (the replay buffer), state.json (step, episode count, RNG)
+    final/model.zip      the trained policy (written at the end)
+
+Resume (`--resume`) reloads the latest checkpoint and truncates episodes.csv / eval.csv to its step, so nothing a
+restarted run logs is counted twice. Environments restart at fresh episodes (an episode in flight at the
+checkpoint is dropped), so a resumed run is the same learner, not a bit-identical replay of the uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from adaptgrasp.learning.config import TrainConfig
+from adaptgrasp.learning.variants import make_variant_env
+
+EPISODE_FIELDS = ("step", "success", "return", "length", "failure")
+EVAL_FIELDS = ("step", "success_once", "success_at_end", "mean_reward", "episodes")
+EVAL_SEED = 1_000_000
+"""Evaluation episodes use seeds EVAL_SEED + i: disjoint from training seeds (seed * 1000 + worker offsets)."""
+
+
+def _env_kwargs(config: TrainConfig) -> dict:
+    grammar = None if config.variant in ("state", "visual") else str(Path(config.grammar).resolve())
+    return {"variant": config.variant, "task": config.task.task_config(), "grammar_dir": grammar}
+
+
+def make_vec_env(config: TrainConfig, seed: int, n_envs: int | None = None, subprocess: bool = True):
+    """The training environments (one worker process) behind VecMonitor, seeded seed, seed + 1, ..."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+
+    from adaptgrasp.sim.vector import BatchedSubprocVecEnv
+
+    n = n_envs or config.n_envs
+    kwargs = _env_kwargs(config)
+    if subprocess:
+        envs = BatchedSubprocVecEnv(1, n, env_fn=make_variant_env, **kwargs)
+    else:
+        envs = DummyVecEnv([lambda: make_variant_env(**kwargs) for _ in range(n)])
+    envs.seed(seed)
+    return VecMonitor(envs)
+
+
+def build_model(config: TrainConfig, env, tensorboard: str | None):
+    from stable_baselines3 import SAC
+
+    policy_kwargs: dict = {"net_arch": list(config.net_arch)}
+    extra: dict = {}
+    if config.variant == "visual":
+        from adaptgrasp.learning.visual import SnapshotCNN, SnapshotReplayBuffer
+
+        policy_kwargs.update(features_extractor_class=SnapshotCNN,
+                             features_extractor_kwargs={"features_dim": config.visual_features})
+        extra["replay_buffer_class"] = SnapshotReplayBuffer
+    return SAC("MultiInputPolicy" if config.variant == "visual" else "MlpPolicy", env,
+               learning_rate=config.learning_rate, buffer_size=config.buffer_size,
+               learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
+               gamma=config.gamma, train_freq=1, gradient_steps=config.gradient_steps, ent_coef="auto",
+               policy_kwargs=policy_kwargs, tensorboard_log=tensorboard, seed=config.seed, device="cpu",
+               verbose=0, **extra)
+
+
+def evaluate(model, config: TrainConfig, episodes: int, seed: int = EVAL_SEED) -> dict:
+    """Deterministic policy on `episodes` fixed seeds, randomization as in training (one env, this process)."""
+    env = make_variant_env(**_env_kwargs(config))
+    once = end = 0
+    rewards = []
+    try:
+        for i in range(episodes):
+            obs, info = env.reset(seed=seed + i)
+            total, succeeded, done = 0.0, False, False
+            while not done:
+                action, _ = model.predict(obs, deterministic=True)
+                obs, reward, terminated, truncated, info = env.step(action)
+                total += float(reward)
+                succeeded |= bool(info["success"])
+                done = terminated or truncated
+            once += succeeded
+            end += bool(info["success"])  # success terminates, so the last step's state is the end state
+            rewards.append(total)
+    finally:
+        env.close()
+    return {"success_once": once / episodes, "success_at_end": end / episodes,
+            "mean_reward": float(np.mean(rewards)), "episodes": episodes}
+
+
+def _append_csv(path: Path, fields: tuple[str, ...], rows: list[dict]) -> None:
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        if new:
+            writer.writeheader()
+        writer.writerows(rows)
+
+
+def _truncate_csv(path: Path, fields: tuple[str, ...], max_step: int) -> None:
+    if not path.exists():
+        return
+    with path.open(newline="") as f:
+        rows = [r for r in csv.DictReader(f) if int(float(r["step"])) <= max_step]
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
+
+
+def read_csv(path) -> list[dict]:
+    path = Path(path)
+    if not path.exists():
+        return []
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _save_checkpoint(model, out: Path, state: dict) -> None:
+    """Write a complete checkpoint folder, then swap it in as `latest` (the old one is removed only after)."""
+    root = out / "checkpoints"
+    root.mkdir(parents=True, exist_ok=True)
+    staging = root / f"step_{model.num_timesteps}.tmp"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
+    model.save(staging / "model.zip")
+    model.save_replay_buffer(staging / "replay.pkl")
+    (staging / "state.json").write_text(json.dumps(state))
+    final = root / f"step_{model.num_timesteps}"
+    shutil.rmtree(final, ignore_errors=True)
+    os.replace(staging, final)
+    pointer = root / "latest.tmp"
+    pointer.write_text(final.name)
+    os.replace(pointer, root / "latest")
+    for old in root.glob("step_*"):
+        if old != final:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def latest_checkpoint(out) -> Path | None:
+    pointer = Path(out) / "checkpoints" / "latest"
+    if not pointer.exists():
+        return None
+    path = pointer.parent / pointer.read_text().strip()
+    return path if (path / "state.json").exists() else None
+
+
+class _Monitor(BaseCallback):
+    """Episode log, progress bar (steps/s, success of the last 100 episodes, ETA), evaluation and checkpoints."""
+
+    def __init__(self, config: TrainConfig, out: Path, progress: bool, episodes_done: int):
+        super().__init__()
+        self.config, self.out, self.progress = config, out, progress
+        self.episodes_done = episodes_done
+        self.recent: list[int] = []
+        self.next_eval = self.next_checkpoint = 0
+        self.checkpoint_due = False
+        self.bar = None
+
+    def _on_training_start(self) -> None:
+        from tqdm import tqdm
+
+        step, c = self.model.num_timesteps, self.config
+        self.next_eval = (step // c.eval_every + 1) * c.eval_every
+        self.next_checkpoint = (step // c.checkpoint_every + 1) * c.checkpoint_every
+        self.bar = tqdm(total=c.total_steps, initial=step, disable=not self.progress, unit="step",
+                        desc=f"{c.variant} seed {c.seed}", smoothing=0.05)
+
+    def _on_step(self) -> bool:
+        rows = []
+        for done, info in zip(self.locals["dones"], self.locals["infos"]):
+            if done:
+                episode = info["episode"]
+                rows.append({"step": self.num_timesteps, "success": int(bool(info.get("is_success"))),
+                             "return": round(float(episode["r"]), 4), "length": int(episode["l"]),
+                             "failure": info.get("failure") or ""})
+        if rows:
+            _append_csv(self.out / "episodes.csv", EPISODE_FIELDS, rows)
+            self.episodes_done += len(rows)
+            self.recent = (self.recent + [r["success"] for r in rows])[-100:]
+        step = self.num_timesteps
+        if self.bar is not None:
+            self.bar.update(step - self.bar.n)
+            if rows:
+                self.bar.set_postfix(success=f"{np.mean(self.recent):.2f}", episodes=self.episodes_done, refresh=False)
+        if step >= self.next_eval:
+            result = evaluate(self.model, self.config, self.config.eval_episodes)
+            for key in ("success_once", "success_at_end", "mean_reward"):
+                self.logger.record(f"eval/{key}", result[key])
+            _append_csv(self.out / "eval.csv", EVAL_FIELDS, [{"step": step, **result}])
+            self.next_eval += self.config.eval_every
+        if step >= self.next_checkpoint:
+            self.checkpoint_due = True
+        return True
+
+    def _on_rollout_start(self) -> None:
+        # Here, not in _on_step: SB3 stores a step's transition after the callback and updates after the rollout,
+        # so only now does the state on disk equal the learner's after step n (transition and update included).
+        if self.checkpoint_due:
+            self.save()
+            self.checkpoint_due = False
+            self.next_checkpoint = (self.num_timesteps // self.config.checkpoint_every + 1) * self.config.checkpoint_every
+
+    def save(self) -> None:
+        _save_checkpoint(self.model, self.out, {"step": self.num_timesteps, "episodes": self.episodes_done})
+
+    def _on_training_end(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, progress: bool = True) -> dict:
+    """Train (or resume) one run into `out_dir`; returns a summary with the final evaluation."""
+    import torch
+
+    out = Path(out_dir)
+    config_path = out / "config.json"
+    if config_path.exists():
+        if not resume:
+            raise ValueError(f"{out} already holds a run; pass --resume to continue it, or choose another --out")
+        saved = json.loads(config_path.read_text())
+        mismatch = sorted(k for k in set(saved) | set(config.to_dict())
+                          if k != "total_steps" and saved.get(k) != config.to_dict().get(k))
+        if mismatch:
+            raise ValueError(f"{out} holds a run with different {mismatch}; resume with the same options "
+                             "(only --total-steps may change, to extend a run)")
+    elif resume and out.exists() and any(out.iterdir()):
+        raise ValueError(f"{out} has no config.json: not a training run folder")
+    if config.variant in ("latent", "latent_env"):
+        from adaptgrasp.learning.variants import grammar_artifact
+
+        grammar_artifact(config.grammar, config.variant)  # a clear error now, not in a worker process
+    out.mkdir(parents=True, exist_ok=True)
+    config_path.write_text(json.dumps(config.to_dict(), indent=1))
+    torch.set_num_threads(2)
+
+    checkpoint = latest_checkpoint(out) if resume else None
+    episodes_done = 0
+    env_seed = config.seed * 1000
+    if checkpoint is not None:
+        state = json.loads((checkpoint / "state.json").read_text())
+        episodes_done = state["episodes"]
+        for name, fields in (("episodes.csv", EPISODE_FIELDS), ("eval.csv", EVAL_FIELDS)):
+            _truncate_csv(out / name, fields, state["step"])
+        env_seed += state["step"]  # fresh episodes after a resume, not a replay of the ones already seen
+    else:
+        for name in ("episodes.csv", "eval.csv"):
+            (out / name).unlink(missing_ok=True)
+    env = make_vec_env(config, env_seed)
+    try:
+        if checkpoint is not None:
+            model = restore(checkpoint, env)
+        else:
+            model = build_model(config, env, str(out / "tensorboard"))
+            from stable_baselines3.common.logger import HParam
+
+            model.set_logger(_logger(out))
+            model.logger.record("hparams", HParam(
+                {k: (str(v) if not isinstance(v, (int, float, str, bool)) else v)
+                 for k, v in _flat(config.to_dict()).items()}, {"eval/success_once": 0.0}), exclude=("stdout",))
+            model.logger.dump(0)
+        if checkpoint is not None:
+            model.set_logger(_logger(out))
+        remaining = config.total_steps - model.num_timesteps
+        started = time.perf_counter()
+        if remaining > 0:
+            monitor = _Monitor(config, out, progress, episodes_done)
+            model.learn(total_timesteps=remaining, callback=monitor, log_interval=20, reset_num_timesteps=False)
+            monitor.save()  # the final state, after the last update
+        wall = time.perf_counter() - started
+        (out / "final").mkdir(exist_ok=True)
+        model.save(out / "final" / "model.zip")
+        final_eval = evaluate(model, config, config.eval_episodes)
+    finally:
+        env.close()
+    summary = {"variant": config.variant, "seed": config.seed, "steps": int(model.num_timesteps),
+               "wall_s_this_run": wall, "final_eval": final_eval}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def restore(checkpoint, env=None):
+    """The SAC model of a checkpoint folder with its replay buffer, step count and entropy coefficient."""
+    from stable_baselines3 import SAC
+
+    checkpoint = Path(checkpoint)
+    model = SAC.load(checkpoint / "model.zip", env=env, device="cpu")
+    model.load_replay_buffer(checkpoint / "replay.pkl")
+    return model
+
+
+def _logger(out: Path):
+    from stable_baselines3.common.logger import configure
+
+    return configure(str(out / "tensorboard"), ["tensorboard"])
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    flat = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            flat.update(_flat(v, f"{prefix}{k}."))
+        else:
+            flat[f"{prefix}{k}"] = v
+    return flat
+
+
+def load_policy(run_dir):
+    """The trained (or latest checkpointed) SAC model of a run folder, without environments."""
+    from stable_baselines3 import SAC
+
+    run = Path(run_dir)
+    path = run / "final" / "model.zip"
+    if not path.exists():
+        checkpoint = latest_checkpoint(run)
+        if checkpoint is None:
+            raise ValueError(f"{run} holds neither final/model.zip nor a checkpoint")
+        path = checkpoint / "model.zip"
+    return SAC.load(path, device="cpu")
+

@@ -1,0 +1,189 @@
+"""The observation variants of paper Sec. 7.1 as wrappers over GraspLift-v0 (all computed once per episode at reset).
+
+- `latent`     (35): [z_0 || p_t], z_0 from the frozen grammar encoder whose fusion model never saw e (Eq. obs_latent);
+- `latent_env` (43): [z_0 || p_t || e], z_0 from the encoder trained with e injected (Eq. obs_latent_env);
+- `visual`:    {"image": the first RGB-D snapshot, uint8 (4, S, S), "p": p_t} (Eq. obs_visual); the CNN that turns
+  the image into v_0 lives in the policy (`adaptgrasp.learning.visual`) and is trained through the RL losses;
+- `state`      (29): the privileged reference, [p_t || object orientation (4) || object extents (3) || nominal mass
+  || gripper parameters (6) || e || finger gap, TCP height || object - TCP velocity (3)]: what the latent code
+  should ideally carry.
+
+p_t is the only part of every vector that the variant lets change within an episode (state adds proprioception).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from adaptgrasp.learning.config import VARIANTS
+from adaptgrasp.sim.task import GraspLiftEnv, TaskConfig
+
+IMAGE_SIZE = 64
+"""Side of the snapshot the visual policy sees (the 128 x 128 render, area-downsampled)."""
+DEPTH_RANGE = 1.0
+"""Depth (m) mapped to the image's 4th channel as 0..255; the camera sits ~0.6 m from the table centre."""
+
+
+def _check_variant(variant: str) -> str:
+    if variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {list(VARIANTS)}, got {variant!r}")
+    return variant
+
+
+def grammar_artifact(grammar_dir, variant: str) -> Path:
+    """The frozen-encoder artifact a latent variant reads: <grammar fit>/artifacts/<variant>."""
+    path = Path(grammar_dir) / "artifacts" / variant
+    if not (path / "hash.txt").exists():
+        raise ValueError(f"no grammar artifact at {path}: run `adaptgrasp grammar fit --out {grammar_dir}` first")
+    return path
+
+
+class LatentObservation(gym.Wrapper):
+    """[z_0 || p_t] or [z_0 || p_t || e]; z_0 is encoded once at reset from (snapshot, gripper, q0, e)."""
+
+    def __init__(self, env: GraspLiftEnv, encoder, with_env: bool):
+        super().__init__(env)
+        self.encoder, self.with_env = encoder.freeze(), with_env
+        d = encoder.d_z0 + 3 + (env.observation_space["e"].shape[0] if with_env else 0)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (d,), dtype=np.float32)
+        self._z0 = None
+        self._e = None
+
+    def _observe(self, obs) -> np.ndarray:
+        parts = [self._z0, obs["p"]] + ([self._e] if self.with_env else [])
+        return np.concatenate(parts).astype(np.float32)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        from adaptgrasp.grammar.voxels import EmptyObservationError
+
+        try:
+            codes = self.encoder.encode_env(self.env.unwrapped, info)
+            info["snapshot_empty"] = False
+        except EmptyObservationError:  # the target is hidden in the snapshot: encode an empty grid, and say so
+            r = self.encoder.grid.resolution
+            env = self.env.unwrapped
+            codes = self.encoder.encode_voxels(np.zeros((r, r, r), bool), float(env.target.nominal_mass),
+                                               env.gripper, info["q0"], info["e"])
+            info["snapshot_empty"] = True
+        self._z0, self._e = codes["z_0"], np.asarray(obs["e"], np.float32)
+        return self._observe(obs), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self._observe(obs), reward, terminated, truncated, info
+
+
+def snapshot_image(snapshot: dict, size: int = IMAGE_SIZE) -> np.ndarray:
+    """RGB-D uint8 (4, size, size) from a reset's info['snapshot']: area-downsampled RGB, depth scaled to
+    DEPTH_RANGE (0 where nothing was hit)."""
+    rgb = np.asarray(snapshot["rgb"], np.float32)
+    depth = np.clip(np.asarray(snapshot["depth"], np.float32) / DEPTH_RANGE, 0.0, 1.0) * 255.0
+    image = np.concatenate([rgb, depth[..., None]], axis=-1)
+    h, w = image.shape[:2]
+    if h % size or w % size:
+        raise ValueError(f"snapshot {h}x{w} is not a multiple of image size {size}")
+    image = image.reshape(size, h // size, size, w // size, 4).mean(axis=(1, 3))
+    return np.ascontiguousarray(np.round(image).astype(np.uint8).transpose(2, 0, 1))
+
+
+class VisualObservation(gym.Wrapper):
+    """{"image": the first snapshot as RGB-D uint8 (4, S, S), constant within the episode, "p": p_t}."""
+
+    def __init__(self, env: GraspLiftEnv, image_size: int = IMAGE_SIZE):
+        super().__init__(env)
+        if not env.unwrapped.config.snapshot:
+            raise ValueError("the visual variant needs TaskConfig.snapshot=True")
+        self.image_size = image_size
+        self.observation_space = spaces.Dict({
+            "image": spaces.Box(0, 255, (4, image_size, image_size), dtype=np.uint8),
+            "p": env.observation_space["p"],
+        })
+        self._image = None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._image = snapshot_image(info["snapshot"], self.image_size)
+        return {"image": self._image, "p": obs["p"]}, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return {"image": self._image, "p": obs["p"]}, reward, terminated, truncated, info
+
+
+class StateObservation(gym.Wrapper):
+    """The privileged reference vector (see the module docstring), read from the simulator."""
+
+    SIZE = 3 + 4 + 3 + 1 + 6 + 8 + 2 + 3
+
+    def __init__(self, env: GraspLiftEnv):
+        super().__init__(env)
+        if not env.unwrapped.config.proprioception:
+            raise ValueError("the state variant needs TaskConfig.proprioception=True")
+        self.observation_space = spaces.Box(-np.inf, np.inf, (self.SIZE,), dtype=np.float32)
+        self._static = None
+        self._previous_p = None
+
+    def _observe(self, obs) -> np.ndarray:
+        env = self.env.unwrapped
+        quat = np.array(env.data.xquat[env.handles.target_body])
+        quat = quat if quat[0] >= 0 else -quat
+        velocity = (obs["p"] - self._previous_p) / 0.05
+        self._previous_p = obs["p"].copy()
+        return np.concatenate([obs["p"], quat, self._static, obs["e"], obs["proprio"],
+                               0.1 * velocity]).astype(np.float32)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        env = self.env.unwrapped
+        mass_low, mass_high = 0.04, 0.16
+        self._static = np.concatenate([
+            10.0 * np.asarray(env.target.extents),  # decimetres: order 1
+            [2 * (env.target.nominal_mass - mass_low) / (mass_high - mass_low) - 1],
+            info["gripper_params"],
+        ])
+        self._previous_p = obs["p"].copy()
+        return self._observe(obs), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self._observe(obs), reward, terminated, truncated, info
+
+
+_ENCODERS: dict = {}
+
+
+def _encoder(path: Path):
+    """One frozen encoder per artifact per process (workers build many environments)."""
+    from adaptgrasp.grammar.encoder import GrammarEncoder
+
+    key = str(path.resolve())
+    if key not in _ENCODERS:
+        _ENCODERS[key] = GrammarEncoder.load(path)
+    return _ENCODERS[key]
+
+
+def variant_task_config(variant: str, config: TaskConfig | None = None) -> TaskConfig:
+    """The task configuration a variant needs: the state variant reads proprioception; the others need none."""
+    config = config or TaskConfig()
+    _check_variant(variant)
+    if variant == "state":
+        return config.replace(proprioception=True, snapshot=False)
+    return config.replace(proprioception=False, snapshot=True)
+
+
+def make_variant_env(variant: str, task: TaskConfig | None = None, grammar_dir: str | None = None,
+                     image_size: int = IMAGE_SIZE) -> gym.Env:
+    """One GraspLift environment seen through `variant` (importable and picklable, for worker processes)."""
+    env = GraspLiftEnv(variant_task_config(variant, task))
+    if variant == "state":
+        return StateObservation(env)
+    if variant == "visual":
+        return VisualObservation(env, image_size)
+    if grammar_dir is None:
+        raise ValueError(f"variant {variant!r} needs grammar_dir (a finished `adaptgrasp grammar fit` folder)")
+    return LatentObservation(env, _encoder(grammar_artifact(grammar_dir, variant)), with_env=variant == "latent_env")

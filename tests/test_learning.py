@@ -1,0 +1,139 @@
+"""SAC training runs: configuration errors, the run folder and its logs, checkpoint/resume, the snapshot replay
+buffer, and loaded policies."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+
+from adaptgrasp.learning.config import TaskOptions, TrainConfig
+from adaptgrasp.learning.train import latest_checkpoint, load_policy, restore, train
+from adaptgrasp.learning.visual import SnapshotReplayBuffer
+
+EASY = TaskOptions(randomize_physics=False, object_ids=("box/0",), gripper_ids=(0,))
+TINY = dict(n_envs=2, gradient_steps=1, learning_starts=100, batch_size=32, buffer_size=2_000, net_arch=(32, 32),
+            eval_every=300, eval_episodes=2, checkpoint_every=300, task=EASY)
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("field, value, match", [
+    ("variant", "pixels", "variant must be one of"),
+    ("total_steps", 0, "total_steps"),
+    ("gamma", 1.0, "gamma"),
+    ("n_envs", 100, "n_envs"),
+    ("net_arch", (), "net_arch"),
+])
+def test_bad_training_config_names_the_field(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        TrainConfig(**{field: value})
+
+
+def test_latent_variant_without_grammar_fails_before_any_work(tmp_path):
+    with pytest.raises(ValueError, match="grammar fit"):
+        train(tmp_path / "run", TrainConfig(variant="latent", grammar=str(tmp_path / "none"), **TINY))
+    assert not (tmp_path / "run").exists()
+
+
+def test_run_folder_logs_and_resume(tmp_path, grammar_dir):
+    out = tmp_path / "run"
+    config = TrainConfig(variant="latent_env", total_steps=600, grammar=str(grammar_dir), **TINY)
+    summary = train(out, config, progress=False)
+    assert summary["steps"] == 600
+    for name in ("config.json", "episodes.csv", "eval.csv", "summary.json", "final/model.zip"):
+        assert (out / name).exists(), name
+    assert list((out / "tensorboard").rglob("events.out.tfevents.*"))
+    episodes = _rows(out / "episodes.csv")
+    assert len(episodes) >= 600 // 50 and all(int(r["length"]) <= 50 for r in episodes)
+    assert [int(r["step"]) for r in _rows(out / "eval.csv")] == [300, 600]
+
+    with pytest.raises(ValueError, match="--resume"):
+        train(out, config, progress=False)
+    with pytest.raises(ValueError, match="different"):
+        train(out, TrainConfig(variant="latent_env", total_steps=900, grammar=str(grammar_dir),
+                               **{**TINY, "batch_size": 16}), resume=True, progress=False)
+
+    checkpoint = latest_checkpoint(out)
+    assert checkpoint.name == "step_600"
+    before = restore(checkpoint)
+    final = load_policy(out)
+    assert before.num_timesteps == 600
+    # the checkpoint holds the learner as it ended: same entropy coefficient and weights as the final policy
+    assert torch.equal(before.log_ent_coef, final.log_ent_coef)
+    for a, b in zip(before.policy.state_dict().values(), final.policy.state_dict().values()):
+        assert torch.equal(a, b)
+    stored = before.replay_buffer.size()
+    old_obs = before.replay_buffer.observations[: before.replay_buffer.pos].copy()
+    assert stored == 600 // 2
+
+    summary = train(out, TrainConfig(variant="latent_env", total_steps=900, grammar=str(grammar_dir), **TINY),
+                    resume=True, progress=False)
+    assert summary["steps"] == 900
+    after = restore(latest_checkpoint(out))
+    assert after.num_timesteps == 900 and after.replay_buffer.size() == 900 // 2
+    assert np.array_equal(after.replay_buffer.observations[: len(old_obs)], old_obs)  # the old transitions kept
+    steps = [int(r["step"]) for r in _rows(out / "episodes.csv")]
+    assert steps == sorted(steps) and steps[-1] <= 900 and any(s > 600 for s in steps)
+    assert [int(r["step"]) for r in _rows(out / "eval.csv")] == [300, 600, 900]
+    assert json.loads((out / "config.json").read_text())["total_steps"] == 900
+
+
+def test_loaded_policy_gives_identical_deterministic_actions(tmp_path):
+    out = tmp_path / "run"
+    train(out, TrainConfig(variant="state", total_steps=300, **TINY), progress=False)
+    a, b = load_policy(out), load_policy(out)
+    obs = np.random.default_rng(0).normal(size=(16, a.observation_space.shape[0])).astype(np.float32)
+    actions_a, _ = a.predict(obs, deterministic=True)
+    actions_b, _ = b.predict(obs, deterministic=True)
+    assert np.array_equal(actions_a, actions_b)
+    stochastic, _ = a.predict(obs, deterministic=False)
+    assert not np.array_equal(actions_a, stochastic)
+
+
+def _space(size=8):
+    return spaces.Dict({"image": spaces.Box(0, 255, (4, size, size), np.uint8),
+                        "p": spaces.Box(-np.inf, np.inf, (3,), np.float32)})
+
+
+def test_snapshot_buffer_keeps_one_image_per_episode_and_returns_the_right_one():
+    space = _space()
+    buffer = SnapshotReplayBuffer(64, space, spaces.Box(-1, 1, (4,), np.float32), device="cpu", n_envs=2,
+                                  initial_slots=2)
+    rng = np.random.default_rng(0)
+    images = {}
+    episode = [0, 0]
+    for t in range(200):
+        obs = {"image": np.stack([np.full((4, 8, 8), (10 * env + episode[env]) % 256, np.uint8) for env in (0, 1)]),
+               "p": rng.normal(size=(2, 3)).astype(np.float32)}
+        done = np.array([t % 5 == 4, t % 7 == 6])
+        buffer.add(obs, obs, rng.uniform(-1, 1, (2, 4)), np.zeros(2), done, [{}, {}])
+        for env in (0, 1):
+            images[(t % 64, env)] = obs["image"][env, 0, 0, 0]
+            if done[env]:
+                episode[env] += 1
+    assert buffer.full
+    # one image per live episode, not per transition: 64 steps x 2 envs hold ~13 + ~10 episodes
+    assert buffer.stored_images <= 64 // 5 + 64 // 7 + 4
+    for pos in range(64):
+        for env in (0, 1):
+            assert buffer.images[buffer.slot_of[pos, env]][0, 0, 0] == images[(pos, env)]
+    sample = buffer.sample(32)
+    assert sample.observations["image"].shape == (32, 4, 8, 8)
+    assert torch.equal(sample.observations["image"], sample.next_observations["image"])
+    assert set(sample.observations) == {"image", "p"}
+
+
+def test_snapshot_buffer_memory_at_500k_transitions_is_bounded():
+    """The issue's budget: <= 4 GB resident at 500k transitions with 64 x 64 RGB-D snapshots (50-step episodes)."""
+    space = _space(64)
+    buffer = SnapshotReplayBuffer(500_000 // 8, space, spaces.Box(-1, 1, (4,), np.float32), device="cpu", n_envs=8)
+    vectors = sum(a.nbytes for a in buffer.observations.values()) * 2 + buffer.actions.nbytes + buffer.slot_of.nbytes
+    images_for_full_buffer = (500_000 // 50 + 8) * int(np.prod(space["image"].shape))
+    assert vectors + images_for_full_buffer < 4e9
+    assert buffer.images.nbytes <= 2 * images_for_full_buffer  # the initial table is sized to ~1 image / 40 steps

@@ -1,0 +1,89 @@
+"""Observation variants: sizes, what changes within an episode, and that they come from the reset's snapshot."""
+
+import numpy as np
+import pytest
+
+from adaptgrasp.learning.variants import (
+    StateObservation,
+    make_variant_env,
+    snapshot_image,
+)
+
+
+def _rollout(env, seed, steps=6):
+    obs, info = env.reset(seed=seed)
+    trace = [obs]
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, env.action_space.shape))
+        trace.append(obs)
+        if terminated or truncated:
+            break
+    return trace
+
+
+@pytest.mark.parametrize("variant, size", [("latent", 35), ("latent_env", 43)])
+def test_latent_variants_sizes_and_only_p_changes(grammar_dir, variant, size):
+    env = make_variant_env(variant, grammar_dir=str(grammar_dir))
+    assert env.observation_space.shape == (size,)
+    trace = np.stack(_rollout(env, seed=3))
+    assert trace.shape[1] == size and np.all(np.isfinite(trace))
+    changing = np.flatnonzero(np.ptp(trace, axis=0) > 0)
+    assert set(changing) <= {32, 33, 34} and len(changing) > 0  # p_t sits right after z_0 (32)
+    if variant == "latent_env":
+        _, info = env.reset(seed=3)
+        assert np.allclose(trace[0][35:], info["e"])
+    env.close()
+
+
+def test_latent_code_differs_between_episodes(grammar_dir):
+    env = make_variant_env("latent_env", grammar_dir=str(grammar_dir))
+    a, _ = env.reset(seed=0)
+    b, _ = env.reset(seed=1)
+    assert not np.allclose(a[:32], b[:32])
+    again, _ = env.reset(seed=0)
+    assert np.array_equal(a, again)
+    env.close()
+
+
+def test_visual_variant_holds_the_first_snapshot():
+    env = make_variant_env("visual")
+    trace = _rollout(env, seed=2)
+    assert env.observation_space["image"].shape == (4, 64, 64)
+    first = trace[0]["image"]
+    assert first.dtype == np.uint8 and first.shape == (4, 64, 64)
+    assert all(np.array_equal(o["image"], first) for o in trace)
+    assert not all(np.array_equal(o["p"], trace[0]["p"]) for o in trace)
+    assert env.observation_space.contains(trace[-1])
+    env.close()
+
+
+def test_snapshot_image_downsamples_rgb_and_scales_depth():
+    rgb = np.zeros((128, 128, 3), np.uint8)
+    rgb[:64] = 200
+    depth = np.full((128, 128), 0.5, np.float32)
+    image = snapshot_image({"rgb": rgb, "depth": depth}, 64)
+    assert image.shape == (4, 64, 64)
+    assert image[0, :32].min() == 200 and image[0, 32:].max() == 0
+    assert np.all(image[3] == 128)  # 0.5 m of the 1 m depth range
+    with pytest.raises(ValueError, match="multiple"):
+        snapshot_image({"rgb": rgb, "depth": depth}, 60)
+
+
+def test_state_variant_is_privileged_and_sized():
+    env = make_variant_env("state")
+    assert env.observation_space.shape == (StateObservation.SIZE,)
+    trace = np.stack(_rollout(env, seed=1))
+    assert trace.shape[1] == StateObservation.SIZE and np.all(np.isfinite(trace))
+    static = slice(7, 7 + 3 + 1 + 6 + 8)  # extents, mass, gripper, e
+    assert np.ptp(trace[:, static], axis=0).max() == 0
+    env.close()
+
+
+def test_bad_variant_and_missing_grammar_raise(tmp_path):
+    with pytest.raises(ValueError, match="variant must be one of"):
+        make_variant_env("pixels")
+    with pytest.raises(ValueError, match="needs grammar_dir"):
+        make_variant_env("latent")
+    with pytest.raises(ValueError, match="grammar fit"):
+        make_variant_env("latent", grammar_dir=str(tmp_path))
