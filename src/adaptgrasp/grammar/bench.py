@@ -44,7 +44,10 @@ def run(fit_dir, episodes: int = 30, repeats: int = 5, seed: int = 0) -> dict:
         "condition_A": {v: m["condition_A"] for v, m in metrics["fusion"].items()},
         "encode_ms_median": float(np.median(times)),
         "encode_ms_p90": float(np.percentile(times, 90)),
-        "fit_wall_s": metrics.get("wall_s_this_run"),
+        "fit_wall_s_last_invocation": metrics.get("wall_s_this_run"),
+        "stage_wall_s": {name: m.get("wall_s") for name, m in
+                         [*targets.items(), ("gripper", metrics["gripper"]),
+                          *((f"fusion_{v}", m) for v, m in metrics["fusion"].items())]},
         "dataset_hash": metrics["dataset_hash"],
         "machine": machine(),
     }

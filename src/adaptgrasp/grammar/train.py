@@ -318,8 +318,10 @@ def fit(out_dir, config: FitConfig = FitConfig(), progress: bool = True) -> dict
     fusion_train, fusion_held = fusion_inputs(train), fusion_inputs(held_objects)
     metrics["fusion"], artifacts = {}, {}
     for variant, inject in (("latent_env", True), ("latent", False)):
+        # Without e in its input the latent-only model could only guess e from shape and gripper; weighting that
+        # guess (lambda_E) just spends the shared decoder on noise (q error 3.9 vs 1.0 degrees), so it is off there.
         fusion = FusionAutoencoder(FusionConfig(d_T=d_T, d_G=config.gripper_latent, inject_env=inject,
-                                           lambda_q=config.lambda_q, lambda_E=config.lambda_E))
+                                                lambda_q=config.lambda_q, lambda_E=config.lambda_E if inject else 0.0))
         fm = _train_fusion(run, f"fusion_{variant}", fusion, fusion_train, fusion_held, config)
         metrics["fusion"][variant] = {k: v for k, v in fm.items() if k != "I_nce"}
         encoder = GrammarEncoder(target, gripper, fusion, grid=config.data.grid, fill=config.data.fill)

@@ -22,12 +22,17 @@ class TaskOptions:
     gripper_ids: tuple[int, ...] = ()
     """Restrict grippers to these morphology ids; empty: the 100 training morphologies."""
     horizon: int = 50
+    object_region: float = 0.1
+    """Half-side (m) of the square the target is placed in (0: always at the table centre)."""
+    tcp_start_xy: float = 0.1
+    """Half-side (m) of the square the TCP starts above (0: right above the table centre)."""
 
     def task_config(self):
         from adaptgrasp.sim.task import TaskConfig
 
         return TaskConfig(randomize_physics=self.randomize_physics, object_ids=self.object_ids,
-                          gripper_ids=self.gripper_ids, horizon=self.horizon)
+                          gripper_ids=self.gripper_ids, horizon=self.horizon, object_region=self.object_region,
+                          tcp_start_xy=self.tcp_start_xy)
 
 
 @dataclass(frozen=True)

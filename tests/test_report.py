@@ -1,0 +1,59 @@
+"""`adaptgrasp report` on synthetic run folders whose numbers are known by construction."""
+
+import csv
+import json
+
+import pytest
+
+from adaptgrasp.evaluation.report import report
+
+
+def _run(root, name, variant, seed, outcomes, steps_per_episode=50, total=None):
+    run = root / name
+    run.mkdir(parents=True)
+    total = total or steps_per_episode * len(outcomes)
+    (run / "config.json").write_text(json.dumps({"variant": variant, "seed": seed, "total_steps": total}))
+    with (run / "episodes.csv").open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["step", "success", "return", "length", "failure"])
+        for i, success in enumerate(outcomes):
+            writer.writerow([(i + 1) * steps_per_episode, int(success), 10.0 * success, steps_per_episode,
+                             "" if success else "no_grasp"])
+    return run
+
+
+def test_summary_table_numbers(tmp_path):
+    # seed 0: 100 failures then 300 successes -> S(n) climbs from 0 to 1 over episodes 101-200
+    a = _run(tmp_path, "a", "latent_env", 0, [0] * 100 + [1] * 300)
+    # seed 1: always fails
+    b = _run(tmp_path, "b", "latent_env", 1, [0] * 400)
+    c = _run(tmp_path, "c", "latent", 0, [1, 0] * 200)
+    result = report([a, b, c], tmp_path / "report", window=100, log_every=1000)
+    runs = {(r["variant"], r["seed"]): r for r in result["runs"]}
+    r0 = runs[("latent_env", 0)]
+    assert r0["steps"] == 20_000
+    assert r0["S_max"] == 1.0
+    # S reaches 0.95 at episode 195 (95 of the last 100), i.e. step 9,750; first logged step at/after: 10,000
+    assert r0["N_first_0.95"] == 10_000
+    assert r0["N_0.95_W50k"] is None  # the trace is only 20k steps long
+    assert r0["S_mean_last_10pct"] == 1.0
+    assert r0["R_final"] == 10.0
+    r1 = runs[("latent_env", 1)]
+    assert r1["S_max"] == 0.0 and r1["N_first_0.95"] is None
+    assert runs[("latent", 0)]["S_final_smoothed"] == pytest.approx(0.5)
+
+    latent_env = result["variants"]["latent_env"]
+    assert latent_env["seeds"] == 2
+    assert latent_env["S_max"]["mean"] == 0.5 and latent_env["S_max"]["std"] == pytest.approx(0.7071, abs=1e-3)
+    assert latent_env["N_first_0.95"]["reached"] == "1/2"
+    for name in ("summary.md", "summary.csv", "summary.json", "learning_curves.png", "learning_curves.pdf"):
+        assert (tmp_path / "report" / name).stat().st_size > 0
+    table = (tmp_path / "report" / "summary.md").read_text()
+    assert "Latent+Env" in table and "Latent-only" in table and "(1/2 seeds)" in table
+
+
+def test_report_refuses_folders_that_are_not_runs(tmp_path):
+    with pytest.raises(ValueError, match="not a training run"):
+        report([tmp_path], tmp_path / "out")
+    with pytest.raises(ValueError, match="at least one"):
+        report([], tmp_path / "out")
