@@ -56,7 +56,9 @@ def test_an_interrupted_stage_resumes_from_its_checkpoint(tmp_path):
     (tmp_path / "a" / "checkpoints" / "target_perceived_16.done.pt").unlink()  # as if stopped mid-stage
     (tmp_path / "a" / "metrics.json").unlink()
     resumed = fit(tmp_path / "a", TINY, progress=False)
-    assert resumed["targets"]["target_perceived_16"] == first["targets"]["target_perceived_16"]
+    without_time = lambda m: {k: v for k, v in m.items() if k != "wall_s"}  # noqa: E731
+    assert without_time(resumed["targets"]["target_perceived_16"]) == without_time(first["targets"]["target_perceived_16"])
+    assert resumed["targets"]["target_perceived_16"]["wall_s"] > 0
 
 
 def test_a_different_configuration_is_refused(fitted):

@@ -103,8 +103,9 @@ def _space(size=8):
 
 def test_snapshot_buffer_keeps_one_image_per_episode_and_returns_the_right_one():
     space = _space()
-    buffer = SnapshotReplayBuffer(64, space, spaces.Box(-1, 1, (4,), np.float32), device="cpu", n_envs=2,
+    buffer = SnapshotReplayBuffer(128, space, spaces.Box(-1, 1, (4,), np.float32), device="cpu", n_envs=2,
                                   initial_slots=2)
+    assert buffer.buffer_size == 64  # SB3 splits the 128 transitions over the 2 environments
     rng = np.random.default_rng(0)
     images = {}
     episode = [0, 0]
@@ -132,8 +133,35 @@ def test_snapshot_buffer_keeps_one_image_per_episode_and_returns_the_right_one()
 def test_snapshot_buffer_memory_at_500k_transitions_is_bounded():
     """The issue's budget: <= 4 GB resident at 500k transitions with 64 x 64 RGB-D snapshots (50-step episodes)."""
     space = _space(64)
-    buffer = SnapshotReplayBuffer(500_000 // 8, space, spaces.Box(-1, 1, (4,), np.float32), device="cpu", n_envs=8)
+    buffer = SnapshotReplayBuffer(500_000, space, spaces.Box(-1, 1, (4,), np.float32), device="cpu", n_envs=8)
     vectors = sum(a.nbytes for a in buffer.observations.values()) * 2 + buffer.actions.nbytes + buffer.slot_of.nbytes
     images_for_full_buffer = (500_000 // 50 + 8) * int(np.prod(space["image"].shape))
     assert vectors + images_for_full_buffer < 4e9
+    assert buffer.buffer_size * buffer.n_envs == 500_000
     assert buffer.images.nbytes <= 2 * images_for_full_buffer  # the initial table is sized to ~1 image / 40 steps
+
+
+def test_sac_learns_the_easy_state_task(tmp_path):
+    """The learning check that fits CI: nominal physics, one box, one gripper, object right under the gripper.
+    After 12k steps SAC's deterministic policy must earn at least 3x the return of a random policy on the same
+    evaluation seeds (it learns to reach and close; lifting to success takes longer: see the learning issue's notes)."""
+    from adaptgrasp.learning.train import evaluate
+    from adaptgrasp.learning.variants import make_variant_env
+
+    task = TaskOptions(randomize_physics=False, object_ids=("box/0",), gripper_ids=(0,), object_region=0.0,
+                       tcp_start_xy=0.0)
+    config = TrainConfig(variant="state", total_steps=12_000, n_envs=4, gradient_steps=2, learning_starts=1_000,
+                         net_arch=(128, 128), eval_every=12_000, eval_episodes=20, checkpoint_every=12_000, task=task)
+
+    class Random:
+        def __init__(self, space):
+            self.space = space
+            self.space.seed(0)
+
+        def predict(self, obs, deterministic=True):
+            return self.space.sample(), None
+
+    chance = evaluate(Random(make_variant_env("state", task.task_config()).action_space), config, 20)
+    summary = train(tmp_path / "run", config, progress=False)
+    assert chance["success_once"] == 0.0
+    assert summary["final_eval"]["mean_reward"] >= 3 * chance["mean_reward"], (summary, chance)

@@ -316,13 +316,14 @@ def fit(out_dir, config: FitConfig = FitConfig(), progress: bool = True) -> dict
                 "q": q, "e": torch.from_numpy(data["e"]).float()}
 
     fusion_train, fusion_held = fusion_inputs(train), fusion_inputs(held_objects)
-    metrics["fusion"], artifacts = {}, {}
+    metrics["fusion"], artifacts, fusion_traces = {}, {}, {}
     for variant, inject in (("latent_env", True), ("latent", False)):
         # Without e in its input the latent-only model could only guess e from shape and gripper; weighting that
         # guess (lambda_E) just spends the shared decoder on noise (q error 3.9 vs 1.0 degrees), so it is off there.
         fusion = FusionAutoencoder(FusionConfig(d_T=d_T, d_G=config.gripper_latent, inject_env=inject,
                                                 lambda_q=config.lambda_q, lambda_E=config.lambda_E if inject else 0.0))
         fm = _train_fusion(run, f"fusion_{variant}", fusion, fusion_train, fusion_held, config)
+        fusion_traces[variant] = fm["I_nce"]
         metrics["fusion"][variant] = {k: v for k, v in fm.items() if k != "I_nce"}
         encoder = GrammarEncoder(target, gripper, fusion, grid=config.data.grid, fill=config.data.fill)
         path = out / "artifacts" / variant
@@ -332,6 +333,7 @@ def fit(out_dir, config: FitConfig = FitConfig(), progress: bool = True) -> dict
     metrics["artifacts"] = artifacts
     metrics["wall_s_this_run"] = time.perf_counter() - started
     _figures(out, targets, held_objects, sides["held"], config)
+    _infonce_figure(out, {variant: fusion_traces[variant] for variant in fusion_traces}, metrics["fusion"], config)
     tmp = out / "metrics.json.tmp"
     tmp.write_text(json.dumps(metrics, indent=2))
     os.replace(tmp, out / "metrics.json")
@@ -372,9 +374,51 @@ def _figures(out: Path, targets: dict, held: dict, held_sides, config: FitConfig
             panels.append((f"{d}-D", model.occupancy(logits)[0, 0].numpy()))
         for col, (title, grid) in enumerate(panels):
             ax = fig.add_subplot(len(picks), len(panels), row * len(panels) + col + 1, projection="3d")
-            ax.voxels(grid, facecolors="#d9603b", edgecolor="none")
+            ax.voxels(_for_plot(grid), facecolors="#d9603b", edgecolor="none")
             ax.set_axis_off()
             ax.set_title(f"{title}\n{held['object_id'][i]}" if col == 0 else title, fontsize=7)
     fig.tight_layout()
     fig.savefig(figures / "target_encoding.png", dpi=110)
+    plt.close(fig)
+
+
+def _for_plot(grid: np.ndarray, max_voxels: int = 4000) -> np.ndarray:
+    """Max-pool crowded grids by 2 until they hold <= max_voxels: matplotlib's voxels() takes minutes on a mostly
+    full 32^3 grid (an undertrained decoder's output)."""
+    grid = np.asarray(grid, bool)
+    while grid.sum() > max_voxels and grid.shape[0] % 2 == 0 and grid.shape[0] > 8:
+        r = grid.shape[0] // 2
+        grid = grid.reshape(r, 2, r, 2, r, 2).any(axis=(1, 3, 5))
+    return grid
+
+
+def _infonce_figure(out: Path, traces: dict, fusion_metrics: dict, config: FitConfig) -> None:
+    """I_NCE during fusion training (the training critic's estimate, which the hinge acts on) against the ceiling
+    I_max, and the honest held-out estimate before and after training (a fresh critic, held-out codes)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, bars) = plt.subplots(1, 2, figsize=(9, 3.2), gridspec_kw={"width_ratios": [2, 1]})
+    for i, (variant, trace) in enumerate(traces.items()):
+        trace = np.asarray(trace)
+        k = min(50, len(trace))
+        ax.plot(np.convolve(trace, np.ones(k) / k, mode="valid"), color=f"C{i}", label=variant)
+    ax.axhline(config.mi_i_max, color="0.3", ls="--", lw=1, label=f"I_max = {config.mi_i_max}")
+    ax.set_xlabel("fusion step")
+    ax.set_ylabel("I_NCE, training critic (nats)")
+    ax.legend(fontsize=7)
+    names = list(fusion_metrics)
+    x = np.arange(len(names))
+    before = [fusion_metrics[n]["I_nce_held_out_before"] for n in names]
+    after = [fusion_metrics[n]["I_nce_held_out_after"] for n in names]
+    bars.bar(x - 0.18, before, 0.36, label="before training")
+    bars.bar(x + 0.18, after, 0.36, label="after (hinge on)")
+    bars.axhline(0, color="0.5", lw=0.8)
+    bars.set_xticks(x, names, fontsize=8)
+    bars.set_ylabel("held-out I_NCE (nats)")
+    bars.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "figures" / "infonce.png", dpi=120)
     plt.close(fig)

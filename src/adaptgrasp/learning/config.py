@@ -26,13 +26,15 @@ class TaskOptions:
     """Half-side (m) of the square the target is placed in (0: always at the table centre)."""
     tcp_start_xy: float = 0.1
     """Half-side (m) of the square the TCP starts above (0: right above the table centre)."""
+    lift_height: float = 0.08
+    """Success height h_lift (m) above the resting height."""
 
     def task_config(self):
         from adaptgrasp.sim.task import TaskConfig
 
         return TaskConfig(randomize_physics=self.randomize_physics, object_ids=self.object_ids,
                           gripper_ids=self.gripper_ids, horizon=self.horizon, object_region=self.object_region,
-                          tcp_start_xy=self.tcp_start_xy)
+                          tcp_start_xy=self.tcp_start_xy, lift_height=self.lift_height)
 
 
 @dataclass(frozen=True)

@@ -55,10 +55,11 @@ class SnapshotReplayBuffer(DictReplayBuffer):
                          optimize_memory_usage=optimize_memory_usage,
                          handle_timeout_termination=handle_timeout_termination)
         self.image_space = observation_space["image"]
-        slots = initial_slots or max(4 * n_envs, buffer_size * n_envs // 40)
+        # SB3 splits buffer_size over the environments: self.buffer_size rows of n_envs transitions each
+        slots = initial_slots or max(4 * n_envs, self.buffer_size * n_envs // 40)
         self.images = np.zeros((slots, *self.image_space.shape), dtype=self.image_space.dtype)
         self.references = np.zeros(slots, dtype=np.int64)
-        self.slot_of = np.full((buffer_size, n_envs), -1, dtype=np.int64)
+        self.slot_of = np.full((self.buffer_size, n_envs), -1, dtype=np.int64)
         self._current = np.full(n_envs, -1, dtype=np.int64)  # the slot of each env's running episode
         self._free = list(range(slots - 1, -1, -1))
 
