@@ -56,7 +56,8 @@ def make_vec_env(config: TrainConfig, seed: int, n_envs: int | None = None, subp
     return VecMonitor(envs)
 
 
-def build_model(config: TrainConfig, env, tensorboard: str | None):
+def build_model(config: TrainConfig, env):
+    """The SAC learner of `config` (its logger is set by the caller)."""
     from stable_baselines3 import SAC
 
     policy_kwargs: dict = {"net_arch": list(config.net_arch)}
@@ -71,7 +72,7 @@ def build_model(config: TrainConfig, env, tensorboard: str | None):
                learning_rate=config.learning_rate, buffer_size=config.buffer_size,
                learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
                gamma=config.gamma, train_freq=1, gradient_steps=config.gradient_steps, ent_coef="auto",
-               policy_kwargs=policy_kwargs, tensorboard_log=tensorboard, seed=config.seed, device="cpu",
+               policy_kwargs=policy_kwargs, seed=config.seed, device="cpu",
                verbose=0, **extra)
 
 
@@ -261,19 +262,15 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
             (out / name).unlink(missing_ok=True)
     env = make_vec_env(config, env_seed)
     try:
-        if checkpoint is not None:
-            model = restore(checkpoint, env)
-        else:
-            model = build_model(config, env, str(out / "tensorboard"))
+        model = restore(checkpoint, env) if checkpoint is not None else build_model(config, env)
+        model.set_logger(_logger(out))
+        if checkpoint is None:  # the hyperparameters, once, at the start of a run
             from stable_baselines3.common.logger import HParam
 
-            model.set_logger(_logger(out))
             model.logger.record("hparams", HParam(
                 {k: (str(v) if not isinstance(v, (int, float, str, bool)) else v)
                  for k, v in _flat(config.to_dict()).items()}, {"eval/success_once": 0.0}), exclude=("stdout",))
             model.logger.dump(0)
-        if checkpoint is not None:
-            model.set_logger(_logger(out))
         remaining = config.total_steps - model.num_timesteps
         started = time.perf_counter()
         if remaining > 0:

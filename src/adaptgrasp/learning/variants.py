@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from adaptgrasp.grammar.voxels import EmptyObservationError
 from adaptgrasp.learning.config import VARIANTS
 from adaptgrasp.sim.task import GraspLiftEnv, TaskConfig
 
@@ -59,8 +60,6 @@ class LatentObservation(gym.Wrapper):
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        from adaptgrasp.grammar.voxels import EmptyObservationError
-
         try:
             codes = self.encoder.encode_env(self.env.unwrapped, info)
             info["snapshot_empty"] = False
