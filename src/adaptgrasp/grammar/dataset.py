@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from adaptgrasp.checks import require_ints
 from adaptgrasp.grammar.voxels import (
     DEFAULT_FILL, EmptyObservationError, VoxelGrid, perceived_centre, perceived_voxels, privileged_voxels,
 )
@@ -46,10 +47,7 @@ class DatasetConfig:
     shard_size: int = 500
 
     def __post_init__(self):
-        for name in ("episodes", "held_out_episodes", "shard_size"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"dataset.{name} must be an integer >= 1, got {value!r}")
+        require_ints("dataset", self, dict.fromkeys(("episodes", "held_out_episodes", "shard_size"), 1))
         if self.fill not in ("none", "down", "hull"):
             raise ValueError(f"dataset.fill must be 'none', 'down' or 'hull', got {self.fill!r}")
         if not 0 <= self.start_yaw <= math.pi:

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from adaptgrasp.checks import require_ints
 from adaptgrasp.grammar.autoencoders import LATENT_SIZES, AutoencoderConfig, VoxelAutoencoder, iou, reconstruction_loss
 from adaptgrasp.grammar.dataset import SPLITS, DatasetConfig, build_split, content_hash, load_split
 from adaptgrasp.grammar.encoder import GrammarEncoder, gripper_inputs, target_side
@@ -59,11 +60,9 @@ class FitConfig:
     seed: int = 0
 
     def __post_init__(self):
-        for name in ("target_steps", "gripper_steps", "fusion_steps", "batch_size", "width", "gripper_latent",
-                     "n_train_grippers", "critic_steps", "checkpoint_every"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"fit.{name} must be an integer >= 1, got {value!r}")
+        require_ints("fit", self, dict.fromkeys(("target_steps", "gripper_steps", "fusion_steps", "batch_size", "width",
+                                                 "gripper_latent", "n_train_grippers", "critic_steps",
+                                                 "checkpoint_every"), 1))
         if not self.target_latents or any(d < 1 for d in self.target_latents):
             raise ValueError(f"fit.target_latents must be positive sizes, got {self.target_latents!r}")
         if not self.input_modes or any(m not in INPUT_MODES for m in self.input_modes):

@@ -7,6 +7,8 @@ import json
 from dataclasses import dataclass, field
 from typing import Literal
 
+from adaptgrasp.checks import require_ints
+
 VARIANTS = ("latent", "latent_env", "visual", "state")
 """Observation variants (paper Sec. 7.1, plus the privileged `state` reference); see learning.variants."""
 
@@ -73,12 +75,9 @@ class TrainConfig:
     def __post_init__(self):
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
-        for name, low in (("seed", 0), ("total_steps", 1), ("n_envs", 1), ("gradient_steps", 1),
-                          ("batch_size", 1), ("buffer_size", 1), ("learning_starts", 0), ("visual_features", 1),
-                          ("eval_every", 1), ("eval_episodes", 1), ("checkpoint_every", 1)):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < low:
-                raise ValueError(f"train.{name} must be an integer >= {low}, got {value!r}")
+        require_ints("train", self, {"seed": 0, "total_steps": 1, "n_envs": 1, "gradient_steps": 1, "batch_size": 1,
+                                     "buffer_size": 1, "learning_starts": 0, "visual_features": 1, "eval_every": 1,
+                                     "eval_episodes": 1, "checkpoint_every": 1})
         if self.n_envs > 64:
             raise ValueError(f"train.n_envs must lie in [1, 64], got {self.n_envs}")
         if not (0 < self.learning_rate <= 1):
