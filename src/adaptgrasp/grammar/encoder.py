@@ -282,7 +282,7 @@ class GrammarEncoder(nn.Module):
         if x_T.shape != (1, r, r, r):
             raise ValueError(f"occupancy must have shape ({r}, {r}, {r}), got {x_T.shape[1:]}")
         side = target_side(nominal_mass, self.mass_range)
-        with torch.no_grad():
+        with torch.inference_mode():  # cheaper than no_grad (no version counters); the codes leave as numpy
             z_T = self.target.encode(self._tensor(x_T[None]), self._tensor(side[None]))
             z_G = self.gripper_code(gripper)
             z_q, z_s = self.fusion.encode(z_T, z_G, self._tensor(q[None]), self._tensor(e[None]))

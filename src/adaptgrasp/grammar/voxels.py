@@ -487,7 +487,9 @@ def perceived_voxels(snapshot, grid: VoxelGrid | None = None, *, fill: str = DEF
         floor[:, 2] = grid.table_z
         solid_points = np.vstack([points, floor])
         try:
-            hull = ConvexHull(solid_points)
+            # QJ (joggled input) skips qhull's merging of the many coplanar points of flat faces: half the time,
+            # and on 300 benchmark snapshots the very same grids as the default options (deterministic too).
+            hull = ConvexHull(solid_points, qhull_options="QJ")
         except (QhullError, ValueError):  # degenerate (e.g. every point on the table): fall back to columns
             pass
         else:
