@@ -4,10 +4,12 @@ import numpy as np
 import pytest
 
 from adaptgrasp.learning.variants import (
+    P_SCALE,
     StateObservation,
     make_variant_env,
     snapshot_image,
 )
+from adaptgrasp.sim.task import TaskConfig
 
 
 def _rollout(env, seed, steps=6):
@@ -22,17 +24,25 @@ def _rollout(env, seed, steps=6):
     return trace
 
 
-@pytest.mark.parametrize("variant, size", [("latent", 35), ("latent_env", 43)])
-def test_latent_variants_sizes_and_only_p_changes(grammar_dir, variant, size):
-    env = make_variant_env(variant, grammar_dir=str(grammar_dir))
+@pytest.mark.parametrize("proprioception, d_p", [(False, 3), (True, 5)])
+@pytest.mark.parametrize("variant, d_e", [("latent", 0), ("latent_env", 8)])
+def test_latent_variants_sizes_and_only_p_changes(grammar_dir, variant, d_e, proprioception, d_p):
+    size = 32 + d_p + d_e  # 35 / 43 with the displacement alone, 37 / 45 with finger gap and TCP height
+    env = make_variant_env(variant, TaskConfig(proprioception=proprioception), grammar_dir=str(grammar_dir))
     assert env.observation_space.shape == (size,)
     trace = np.stack(_rollout(env, seed=3))
     assert trace.shape[1] == size and np.all(np.isfinite(trace))
     changing = np.flatnonzero(np.ptp(trace, axis=0) > 0)
-    assert set(changing) <= {32, 33, 34} and len(changing) > 0  # p_t sits right after z_0 (32)
+    assert set(changing) <= set(range(32, 32 + d_p)) and len(changing) > 0  # p_t sits right after z_0 (32)
+    _, info = env.reset(seed=3)
+    base = env.unwrapped
+    p_t = trace[0][32:32 + d_p] / P_SCALE
+    assert np.allclose(p_t[:3], base.data.xpos[base.handles.target_body] - base.data.qpos[base._arm_slice][:3],
+                       atol=1e-5)
+    if proprioception:  # finger gap and TCP height, as the simulator has them
+        assert np.allclose(p_t[3:], [base._last_state["gap"], base._last_state["tcp_z"]], atol=1e-5)
     if variant == "latent_env":
-        _, info = env.reset(seed=3)
-        assert np.allclose(trace[0][35:], info["e"])
+        assert np.allclose(trace[0][32 + d_p:], info["e"])
     env.close()
 
 
@@ -52,6 +62,7 @@ def test_visual_variant_holds_the_first_snapshot():
     assert env.observation_space["image"].shape == (4, 64, 64)
     first = trace[0]["image"]
     assert first.dtype == np.uint8 and first.shape == (4, 64, 64)
+    assert env.observation_space["p"].shape == (5,)  # displacement, finger gap, TCP height (default)
     assert all(np.array_equal(o["image"], first) for o in trace)
     assert not all(np.array_equal(o["p"], trace[0]["p"]) for o in trace)
     assert env.observation_space.contains(trace[-1])

@@ -30,13 +30,17 @@ class TaskOptions:
     """Half-side (m) of the square the TCP starts above (0: right above the table centre)."""
     lift_height: float = 0.08
     """Success height h_lift (m) above the resting height."""
+    proprioception: bool = True
+    """p_t also holds the finger gap and the TCP height (d_p = 5: latent 37-D, latent_env 45-D); False: the
+    displacement alone (d_p = 3: 35 / 43-D), which aliases "closing" with "lifting" (see learning.variants)."""
 
     def task_config(self):
         from adaptgrasp.sim.task import TaskConfig
 
         return TaskConfig(randomize_physics=self.randomize_physics, object_ids=self.object_ids,
                           gripper_ids=self.gripper_ids, horizon=self.horizon, object_region=self.object_region,
-                          tcp_start_xy=self.tcp_start_xy, lift_height=self.lift_height)
+                          tcp_start_xy=self.tcp_start_xy, lift_height=self.lift_height,
+                          proprioception=self.proprioception)
 
 
 @dataclass(frozen=True)
@@ -46,7 +50,7 @@ class TrainConfig:
     0.5 updates per environment step)."""
 
     variant: Literal["latent", "latent_env", "visual", "state"] = "latent_env"
-    """Observation variant: latent ([z_0||p], 35-D), latent_env ([z_0||p||e], 43-D), visual, state (privileged)."""
+    """Observation variant: latent ([z_0||p_t], 37-D), latent_env ([z_0||p_t||e], 45-D), visual, state (privileged)."""
     seed: int = 0
     total_steps: int = 300_000
     """Environment steps (summed over the vectorized environments)."""
@@ -65,6 +69,9 @@ class TrainConfig:
     than SB3's 0.99 (see SPEC sec. 6)."""
     tau: float = 0.01
     net_arch: tuple[int, ...] = (256, 256)
+    demo_episodes: int = 0
+    """Scripted-oracle episodes (half with action noise) added to the replay buffer before learning, seen through
+    the variant's observation (`adaptgrasp.learning.demos`); 0: plain SAC."""
     visual_features: int = 32
     """d_v of the visual variant's CNN."""
     eval_every: int = 20_000
@@ -76,7 +83,7 @@ class TrainConfig:
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
         require_ints("train", self, {"seed": 0, "total_steps": 1, "n_envs": 1, "gradient_steps": 1, "batch_size": 1,
-                                     "buffer_size": 1, "learning_starts": 0, "visual_features": 1, "eval_every": 1,
+                                     "buffer_size": 1, "learning_starts": 0, "demo_episodes": 0, "visual_features": 1, "eval_every": 1,
                                      "eval_episodes": 1, "checkpoint_every": 1})
         if self.n_envs > 64:
             raise ValueError(f"train.n_envs must lie in [1, 64], got {self.n_envs}")

@@ -1,14 +1,20 @@
 """The observation variants of paper Sec. 7.1 as wrappers over GraspLift-v0 (all computed once per episode at reset).
 
-- `latent`     (35): [z_0 || p_t], z_0 from the frozen grammar encoder whose fusion model never saw e (Eq. obs_latent);
-- `latent_env` (43): [z_0 || p_t || e], z_0 from the encoder trained with e injected (Eq. obs_latent_env);
+- `latent`     (32 + d_p): [z_0 || p_t], z_0 from the frozen grammar encoder whose fusion model never saw e
+  (Eq. obs_latent);
+- `latent_env` (32 + d_p + 8): [z_0 || p_t || e], z_0 from the encoder trained with e injected (Eq. obs_latent_env);
 - `visual`:    {"image": the first RGB-D snapshot, uint8 (4, S, S), "p": p_t} (Eq. obs_visual); the CNN that turns
   the image into v_0 lives in the policy (`adaptgrasp.learning.visual`) and is trained through the RL losses;
 - `state`      (29): the privileged reference, [p_t || object orientation (4) || object extents (3) || nominal mass
   || gripper parameters (6) || e || finger gap, TCP height || object - TCP velocity (3)]: what the latent code
   should ideally carry.
 
-p_t is the only part of every vector that the variant lets change within an episode (state adds proprioception).
+p_t is the only part of every vector that the variant lets change within an episode. It is the object - TCP
+displacement (d_p = 3: 35 / 43-D, the paper's example), and with proprioception (the default, d_p = 5: 37 / 45-D) also
+the finger gap and the TCP height, the "joint configuration" the paper's p_t may hold. Without them the observation
+is aliased: while the fingers close and while a held object rises, the displacement stays the same, so no policy of
+it can tell "close" from "lift" (behaviour cloning of the oracle: 7 % success from 3-D p_t, 78 % from 5-D). p_t is in
+decimetres (P_SCALE), so its entries are of order 1 like z_0 and e.
 """
 
 from __future__ import annotations
@@ -25,6 +31,8 @@ from adaptgrasp.sim.task import GraspLiftEnv, TaskConfig
 
 IMAGE_SIZE = 64
 """Side of the snapshot the visual policy sees (the 128 x 128 render, area-downsampled)."""
+P_SCALE = 10.0
+"""p_t is fed in decimetres: displacements of a few centimetres must move an untrained network's output."""
 DEPTH_RANGE = 1.0
 """Depth (m) mapped to the image's 4th channel as 0..255; the camera sits ~0.6 m from the table centre."""
 
@@ -43,19 +51,29 @@ def grammar_artifact(grammar_dir, variant: str) -> Path:
     return path
 
 
+def execution_state(obs) -> np.ndarray:
+    """p_t (float32, decimetres): [object - TCP (3)] or, with proprioception, [object - TCP, finger gap, TCP height]."""
+    parts = [obs["p"], obs["proprio"]] if "proprio" in obs else [obs["p"]]
+    return (P_SCALE * np.concatenate(parts)).astype(np.float32)
+
+
+def _p_size(env: GraspLiftEnv) -> int:
+    return 3 + (2 if env.unwrapped.config.proprioception else 0)
+
+
 class LatentObservation(gym.Wrapper):
     """[z_0 || p_t] or [z_0 || p_t || e]; z_0 is encoded once at reset from (snapshot, gripper, q0, e)."""
 
     def __init__(self, env: GraspLiftEnv, encoder, with_env: bool):
         super().__init__(env)
         self.encoder, self.with_env = encoder.freeze(), with_env
-        d = encoder.d_z0 + 3 + (env.observation_space["e"].shape[0] if with_env else 0)
+        d = encoder.d_z0 + _p_size(env) + (env.observation_space["e"].shape[0] if with_env else 0)
         self.observation_space = spaces.Box(-np.inf, np.inf, (d,), dtype=np.float32)
         self._z0 = None
         self._e = None
 
     def _observe(self, obs) -> np.ndarray:
-        parts = [self._z0, obs["p"]] + ([self._e] if self.with_env else [])
+        parts = [self._z0, execution_state(obs)] + ([self._e] if self.with_env else [])
         return np.concatenate(parts).astype(np.float32)
 
     def reset(self, **kwargs):
@@ -100,18 +118,18 @@ class VisualObservation(gym.Wrapper):
         self.image_size = image_size
         self.observation_space = spaces.Dict({
             "image": spaces.Box(0, 255, (4, image_size, image_size), dtype=np.uint8),
-            "p": env.observation_space["p"],
+            "p": spaces.Box(-np.inf, np.inf, (_p_size(env),), dtype=np.float32),
         })
         self._image = None
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self._image = snapshot_image(info["snapshot"], self.image_size)
-        return {"image": self._image, "p": obs["p"]}, info
+        return {"image": self._image, "p": execution_state(obs)}, info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        return {"image": self._image, "p": obs["p"]}, reward, terminated, truncated, info
+        return {"image": self._image, "p": execution_state(obs)}, reward, terminated, truncated, info
 
 
 class StateObservation(gym.Wrapper):
@@ -167,12 +185,13 @@ def _encoder(path: Path):
 
 
 def variant_task_config(variant: str, config: TaskConfig | None = None) -> TaskConfig:
-    """The task configuration a variant needs: the state variant reads proprioception; the others need none."""
+    """The task configuration a variant needs: the state variant always reads proprioception and renders no
+    snapshot; the others render the snapshot and keep the config's proprioception (it decides d_p)."""
     config = config or TaskConfig()
     _check_variant(variant)
     if variant == "state":
         return config.replace(proprioception=True, snapshot=False)
-    return config.replace(proprioception=False, snapshot=True)
+    return config.replace(snapshot=True)
 
 
 def make_variant_env(variant: str, task: TaskConfig | None = None, grammar_dir: str | None = None,
