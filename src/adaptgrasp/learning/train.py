@@ -264,6 +264,8 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
     try:
         model = restore(checkpoint, env) if checkpoint is not None else build_model(config, env)
         model.set_logger(_logger(out))
+        if checkpoint is None and config.demo_episodes:
+            _seed_replay(model, config, progress)
         if checkpoint is None:  # the hyperparameters, once, at the start of a run
             from stable_baselines3.common.logger import HParam
 
@@ -287,6 +289,22 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
                "wall_s_this_run": wall, "final_eval": final_eval}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
+
+
+DEMO_SEED = 2_000_000
+"""Oracle episodes use seeds DEMO_SEED + i: disjoint from training and evaluation seeds."""
+
+
+def _seed_replay(model, config: TrainConfig, progress: bool) -> None:
+    """Fill the replay buffer with oracle episodes seen through the variant (they count as no environment steps)."""
+    from adaptgrasp.learning.demos import add_to_buffer, scripted_transitions
+
+    env = make_variant_env(**_env_kwargs(config))
+    try:
+        transitions = scripted_transitions(env, config.demo_episodes, DEMO_SEED + config.seed * 10_000, progress)
+    finally:
+        env.close()
+    add_to_buffer(model.replay_buffer, transitions)
 
 
 def restore(checkpoint, env=None):

@@ -1,0 +1,64 @@
+"""Scripted-oracle episodes seen through an observation variant, for seeding SAC's replay buffer.
+
+The oracle (`adaptgrasp.sim.scripted`, adaptive mode) acts on privileged state; the policy only ever sees the
+variant's observation of those transitions. Every other episode gets Gaussian action noise, so the buffer also holds
+near-misses and failures (the critic needs to see what not to do). A run that uses them says so in its config
+(`TrainConfig.demo_episodes`) and in the report.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+NOISE_STD = 0.3
+"""Standard deviation of the action noise on the noisy half of the episodes (actions live in [-1, 1])."""
+
+
+def scripted_transitions(env, episodes: int, seed: int, progress: bool = False) -> list[dict]:
+    """Roll out `episodes` oracle episodes (seeds seed, seed + 1, ...) on a variant env; one dict per transition."""
+    from tqdm import tqdm
+
+    from adaptgrasp.sim.scripted import ScriptedController
+
+    controller = ScriptedController("adaptive")
+    rng = np.random.default_rng(seed)
+    transitions = []
+    for i in tqdm(range(episodes), disable=not progress, desc="oracle episodes", unit="ep"):
+        obs, _ = env.reset(seed=seed + i)
+        base = env.unwrapped
+        controller.reset(base)
+        noisy = i % 2 == 1
+        done = False
+        while not done:
+            action = controller.act(base).astype(np.float32)
+            if noisy:
+                action = np.clip(action + rng.normal(0.0, NOISE_STD, action.shape), -1.0, 1.0).astype(np.float32)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            transitions.append({"obs": obs, "next_obs": next_obs, "action": action, "reward": float(reward),
+                                "terminated": bool(terminated), "truncated": bool(truncated and not terminated),
+                                "success": bool(info["success"])})
+            obs, done = next_obs, terminated or truncated
+    return transitions
+
+
+def _stack(items):
+    if isinstance(items[0], dict):
+        return {k: np.stack([item[k] for item in items]) for k in items[0]}
+    return np.stack(items)
+
+
+def add_to_buffer(buffer, transitions: list[dict]) -> int:
+    """Add transitions in rows of buffer.n_envs (the last row is filled up by repeating transitions); returns the
+    number of rows written. Episode boundaries and time-limit truncations are kept (SB3's timeout handling)."""
+    n = buffer.n_envs
+    rows = 0
+    for start in range(0, len(transitions), n):
+        chunk = transitions[start:start + n]
+        while len(chunk) < n:  # the last, partial row
+            chunk = chunk + chunk[: n - len(chunk)]
+        buffer.add(_stack([t["obs"] for t in chunk]), _stack([t["next_obs"] for t in chunk]),
+                   np.stack([t["action"] for t in chunk]), np.array([t["reward"] for t in chunk], np.float32),
+                   np.array([t["terminated"] or t["truncated"] for t in chunk]),
+                   [{"TimeLimit.truncated": t["truncated"]} for t in chunk])
+        rows += 1
+    return rows
