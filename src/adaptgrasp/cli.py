@@ -9,6 +9,7 @@ from typing import Annotated, Literal, Union
 
 import tyro
 
+from adaptgrasp.evaluation.evaluate import EvalSpec
 from adaptgrasp.learning.config import TrainConfig
 
 
@@ -112,13 +113,26 @@ class BenchGrammar:
 
 
 @dataclass
-class Bench:
-    """Benchmarks: `adaptgrasp bench env` (the task's throughput and latency), `adaptgrasp bench grammar`."""
+class BenchObservability:
+    """For `bench observability`: behaviour cloning of the oracle from the latent_env observation with p_t of 3 and
+    of 5 entries (is the observation enough to act on?)."""
 
-    what: tyro.conf.Positional[Literal["env", "grammar"]]
+    oracle_episodes: int = 400
+    """Oracle episodes (half noise-free, which are cloned)."""
+    rollouts: int = 60
+    """Held-out episodes each cloned policy is scored on."""
+
+
+@dataclass
+class Bench:
+    """Benchmarks: `adaptgrasp bench env` (the task's throughput and latency), `adaptgrasp bench grammar`,
+    `adaptgrasp bench observability` (behaviour cloning of the oracle per observation)."""
+
+    what: tyro.conf.Positional[Literal["env", "grammar", "observability"]]
     """Which benchmark."""
     options: tyro.conf.OmitArgPrefixes[BenchEnv] = field(default_factory=BenchEnv)
     grammar: tyro.conf.OmitArgPrefixes[BenchGrammar] = field(default_factory=BenchGrammar)
+    observability: tyro.conf.OmitArgPrefixes[BenchObservability] = field(default_factory=BenchObservability)
 
 
 @dataclass
@@ -159,6 +173,18 @@ class Train:
 
 
 @dataclass
+class Eval:
+    """A trained policy on a fixed, seeded episode set under any context shift (objects, grippers, physics ranges
+    and sweeps, noisy / stale e, camera, clutter): episodes.jsonl (one record per episode) and summary.json."""
+
+    run: tyro.conf.Positional[str]
+    """A training run folder (its final policy, else its latest checkpoint)."""
+    out: str
+    """Result folder (new or empty: results are never overwritten)."""
+    spec: tyro.conf.OmitArgPrefixes[EvalSpec] = field(default_factory=EvalSpec)
+
+
+@dataclass
 class Report:
     """The paper's summary table (Markdown, CSV, JSON; mean +- std and bootstrap 95 % intervals across seeds) and
     its 4 x 3 learning-curve figure (PNG, PDF), from the logs of finished or running training runs."""
@@ -175,7 +201,8 @@ class Report:
 @dataclass
 class Reproduce:
     """The main job: build what is missing (grammar artifacts), train every variant over several seeds, write the
-    report. Resumes where it stopped. Presets: smoke (minutes), default (<= 3 h on 2 CPU cores), paper."""
+    report. Resumes where it stopped. Presets: smoke (minutes), default (latent_env and latent x 3 seeds, < 3 h on 2 CPU
+    cores), paper."""
 
     preset: Literal["smoke", "default", "paper"] = "default"
     out: str | None = None
@@ -193,6 +220,7 @@ Command = Union[
     Annotated[Bench, tyro.conf.subcommand("bench")],
     Annotated[Grammar, tyro.conf.subcommand("grammar")],
     Annotated[Train, tyro.conf.subcommand("train")],
+    Annotated[Eval, tyro.conf.subcommand("eval")],
     Annotated[Report, tyro.conf.subcommand("report")],
     Annotated[Reproduce, tyro.conf.subcommand("reproduce")],
 ]
@@ -275,6 +303,11 @@ def _bench(cmd: Bench) -> int:
         from adaptgrasp.grammar import bench as grammar_bench
 
         result = grammar_bench.run(cmd.grammar.fit, cmd.grammar.episodes, seed=what.seed)
+    elif cmd.what == "observability":
+        from adaptgrasp.learning import bench as learning_bench
+
+        o = cmd.observability
+        result = learning_bench.run(cmd.grammar.fit, o.oracle_episodes, o.rollouts, seed=what.seed)
     else:
         result = bench.run(what.steps, what.resets, what.repeats, what.seed, progress=not what.json)
     result["command"] = _COMMAND_LINE
@@ -320,6 +353,20 @@ def _train(cmd: Train) -> int:
     return 0
 
 
+def _eval(cmd: Eval) -> int:
+    from adaptgrasp.evaluation.evaluate import evaluate_run
+
+    summary = evaluate_run(cmd.run, cmd.out, cmd.spec)
+    for cell in summary["cells"]:
+        low, high = cell["success_ci95"]
+        print(f"{cell['physics'] or 'as trained'}: success {cell['success_rate']:.3f} [{low:.3f}, {high:.3f}] "
+              f"over {cell['episodes']} episodes; outcomes {cell['outcome_rates']}")
+    if "note" in summary:
+        print(summary["note"])
+    print(f"wrote {cmd.out}/episodes.jsonl and {cmd.out}/summary.json")
+    return 0
+
+
 def _report(cmd: Report) -> int:
     from pathlib import Path
 
@@ -362,7 +409,7 @@ def main(argv: list[str] | None = None) -> int:
     cmd = tyro.cli(Command, args=argv, prog="adaptgrasp", description=__doc__,
                    config=(tyro.conf.OmitSubcommandPrefixes,))
     handlers = {Demo: _demo, Scripted: _scripted, Data: _data, Bench: _bench, Grammar: _grammar, Train: _train,
-                Report: _report, Reproduce: _reproduce}
+                Eval: _eval, Report: _report, Reproduce: _reproduce}
     try:
         return handlers[type(cmd)](cmd)
     except ValueError as error:  # bad input: a clear message, no traceback

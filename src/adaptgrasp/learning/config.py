@@ -63,15 +63,17 @@ class TrainConfig:
     learning_rate: float = 3e-4
     batch_size: int = 256
     buffer_size: int = 500_000
-    learning_starts: int = 4_000
+    learning_starts: int = 1_000
+    """Environment steps before the first update (the oracle episodes are in the buffer already)."""
     gamma: float = 0.8
     """Discount. The dense reward pays progress every step, so a short effective horizon (~5 steps) learns faster
     than SB3's 0.99 (see SPEC sec. 6)."""
     tau: float = 0.01
     net_arch: tuple[int, ...] = (256, 256)
-    demo_episodes: int = 0
+    demo_episodes: int = 200
     """Scripted-oracle episodes (half with action noise) added to the replay buffer before learning, seen through
-    the variant's observation (`adaptgrasp.learning.demos`); 0: plain SAC."""
+    the variant's observation (`adaptgrasp.learning.demos`), ~5k transitions; 0: plain SAC. Every variant gets
+    the same episodes."""
     visual_features: int = 32
     """d_v of the visual variant's CNN."""
     eval_every: int = 20_000
@@ -83,8 +85,8 @@ class TrainConfig:
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
         require_ints("train", self, {"seed": 0, "total_steps": 1, "n_envs": 1, "gradient_steps": 1, "batch_size": 1,
-                                     "buffer_size": 1, "learning_starts": 0, "demo_episodes": 0, "visual_features": 1, "eval_every": 1,
-                                     "eval_episodes": 1, "checkpoint_every": 1})
+                                     "buffer_size": 1, "learning_starts": 0, "demo_episodes": 0, "visual_features": 1,
+                                     "eval_every": 1, "eval_episodes": 1, "checkpoint_every": 1})
         if self.n_envs > 64:
             raise ValueError(f"train.n_envs must lie in [1, 64], got {self.n_envs}")
         if not (0 < self.learning_rate <= 1):
@@ -96,3 +98,11 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    @classmethod
+    def from_dict(cls, saved: dict) -> TrainConfig:
+        """The inverse of to_dict (JSON lists back to tuples), e.g. for a run folder's config.json."""
+        tuples = lambda d: {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}  # noqa: E731
+        saved = dict(saved)
+        task = TaskOptions(**tuples(saved.pop("task", {})))
+        return cls(**tuples(saved), task=task)

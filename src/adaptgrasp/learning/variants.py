@@ -195,9 +195,12 @@ def variant_task_config(variant: str, config: TaskConfig | None = None) -> TaskC
 
 
 def make_variant_env(variant: str, task: TaskConfig | None = None, grammar_dir: str | None = None,
-                     image_size: int = IMAGE_SIZE) -> gym.Env:
-    """One GraspLift environment seen through `variant` (importable and picklable, for worker processes)."""
+                     image_size: int = IMAGE_SIZE, inner=None) -> gym.Env:
+    """One GraspLift environment seen through `variant` (importable and picklable, for worker processes).
+    inner: an optional wrapper applied to the task before the variant's (e.g. evaluation's context shift)."""
     env = GraspLiftEnv(variant_task_config(variant, task))
+    if inner is not None:
+        env = inner(env)
     if variant == "state":
         return StateObservation(env)
     if variant == "visual":

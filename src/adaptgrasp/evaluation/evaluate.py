@@ -1,0 +1,329 @@
+"""`adaptgrasp eval RUN`: a trained policy on a fixed, seeded set of episodes under any context shift.
+
+Shift axes (all in `EvalSpec`, each validated before any episode runs):
+- objects: the training pool, unseen seeds of the training families, the held-out families, or a mesh folder;
+- grippers: training or held-out morphologies;
+- physics: fixed values or sampling ranges per parameter, inside or beyond the training ranges, and sweeps of one
+  parameter or a grid of two (every cell gets the same episode seeds, so cells differ only by the swept values);
+- context e as the policy sees it: Gaussian noise (normalized units), the previous episode's e ("stale"), or zeros;
+- sensor: camera position / look-at jitter, field of view, image noise, resolution;
+- clutter: k distractor objects.
+
+Output folder: episodes.jsonl (one record per episode: cell, seed, success, return, length, failure class, physics,
+true and observed e, saturation, object, gripper, camera) and summary.json (per cell: success with a bootstrap 95 %
+interval, failure rates, mean return; and which e entries saturated, since beyond the normalization ranges e is
+clipped at +-1 and the policy cannot tell further shifts apart).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from adaptgrasp.metrics import bootstrap_ci
+from adaptgrasp.sim.physics import PARAM_NAMES
+
+OBJECT_SETS = ("train", "held_out_seeds", "held_out_families")
+GRIPPER_SETS = ("train", "held_out")
+E_MODES = ("true", "stale", "zero")
+EVAL_SEED = 5_000_000
+"""Default first episode seed: disjoint from training (seed * 1000 + ...), periodic evaluation (1,000,000 + i) and
+oracle episodes (2,000,000 + ...)."""
+
+
+def _parse_value(name: str, text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"physics {name}: {text!r} is not a number") from None
+
+
+def _check_name(name: str, what: str) -> str:
+    if name not in PARAM_NAMES:
+        raise ValueError(f"{what} {name!r}: accepted names {list(PARAM_NAMES)}")
+    return name
+
+
+def parse_physics(items) -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
+    """'name=value' fixes a parameter, 'name=low:high' samples it uniformly; returns (fixed, ranges)."""
+    fixed, ranges = {}, {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"physics {item!r}: expected name=value or name=low:high")
+        name = _check_name(name.strip(), "physics")
+        if ":" in value:
+            low, high = (_parse_value(name, v) for v in value.split(":", 1))
+            if low > high:
+                raise ValueError(f"physics {name}: low {low} > high {high}")
+            ranges[name] = (low, high)
+        else:
+            fixed[name] = _parse_value(name, value)
+    return fixed, ranges
+
+
+def parse_sweeps(items) -> list[tuple[str, list[float]]]:
+    """'name=v1,v2,...' per swept parameter (at most two: a line or a grid)."""
+    if len(items) > 2:
+        raise ValueError(f"sweep: at most two parameters (a grid), got {len(items)}")
+    sweeps = []
+    for item in items:
+        name, sep, values = item.partition("=")
+        if not sep or not values:
+            raise ValueError(f"sweep {item!r}: expected name=v1,v2,...")
+        name = _check_name(name.strip(), "sweep")
+        sweeps.append((name, [_parse_value(name, v) for v in values.split(",")]))
+    if len(sweeps) == 2 and sweeps[0][0] == sweeps[1][0]:
+        raise ValueError(f"sweep: {sweeps[0][0]} given twice")
+    return sweeps
+
+
+@dataclass(frozen=True)
+class EvalSpec:
+    """One evaluation: which episodes, under which shift. Defaults: the training distribution."""
+
+    episodes: int = 100
+    """Episodes per cell (a sweep has one cell per value, a grid one per pair)."""
+    seed: int = EVAL_SEED
+    """Episode seeds are seed, seed + 1, ... (the same in every cell)."""
+    objects: str = "train"
+    """'train', 'held_out_seeds' (unseen seeds of the training families), 'held_out_families', or a folder of
+    OBJ/STL meshes."""
+    grippers: str = "train"
+    """'train' or 'held_out' (morphology ids >= 100,000)."""
+    physics: tuple[str, ...] = ()
+    """'name=value' (fixed) or 'name=low:high' (uniform), e.g. mu_obj=0.05 or gravity_z=-20:-1.62; beyond the
+    training ranges is allowed (e then saturates)."""
+    sweep: tuple[str, ...] = ()
+    """'name=v1,v2,...': one parameter swept, or two for a grid (e.g. mu_obj=0.2,0.7,1.2 mass_scale=0.6,1.1,1.6)."""
+    e_noise: float = 0.0
+    """Std of Gaussian noise on the e the policy sees (normalized units; clipped to [-1, 1])."""
+    e_mode: str = "true"
+    """'true', 'stale' (the previous episode's e: a context estimate that did not update) or 'zero'."""
+    camera_jitter: float = 0.0
+    """Std (m) of the camera position and look-at offsets per episode."""
+    fovy: float | None = None
+    """Vertical field of view (degrees); None keeps the training camera's."""
+    image_noise: float = 0.0
+    """Std of RGB pixel noise (uint8 units); depth gets image_noise / 255 * 0.01 m."""
+    resolution: int = 128
+    """Snapshot side in pixels (the visual variant needs a multiple of 64)."""
+    clutter: int = 0
+    """Distractor objects beside the target."""
+
+    def __post_init__(self):
+        from adaptgrasp.checks import require_ints
+
+        require_ints("eval", self, {"episodes": 1, "seed": 0, "resolution": 16, "clutter": 0})
+        if self.clutter > 6:
+            raise ValueError(f"eval.clutter must lie in [0, 6], got {self.clutter}")
+        if self.objects not in OBJECT_SETS and not Path(self.objects).is_dir():
+            raise ValueError(f"eval.objects must be one of {list(OBJECT_SETS)} or a folder of meshes, "
+                             f"got {self.objects!r}")
+        if self.grippers not in GRIPPER_SETS:
+            raise ValueError(f"eval.grippers must be one of {list(GRIPPER_SETS)}, got {self.grippers!r}")
+        if self.e_mode not in E_MODES:
+            raise ValueError(f"eval.e_mode must be one of {list(E_MODES)}, got {self.e_mode!r}")
+        for name in ("e_noise", "camera_jitter", "image_noise"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"eval.{name} must be a finite number >= 0, got {value}")
+        if self.fovy is not None and not 5 <= self.fovy <= 150:
+            raise ValueError(f"eval.fovy must lie in [5, 150] degrees, got {self.fovy}")
+        fixed, ranges = parse_physics(self.physics)
+        swept = [name for name, _ in parse_sweeps(self.sweep)]
+        clash = sorted(set(swept) & (set(fixed) | set(ranges)))
+        if clash:
+            raise ValueError(f"eval: {clash} both swept and set in physics; choose one")
+
+    def cells(self) -> list[dict[str, float]]:
+        """The forced physics of each cell: the fixed values plus one combination of swept values."""
+        fixed, _ = parse_physics(self.physics)
+        sweeps = parse_sweeps(self.sweep)
+        if not sweeps:
+            return [dict(fixed)]
+        names = [name for name, _ in sweeps]
+        return [{**fixed, **dict(zip(names, values))} for values in itertools.product(*(v for _, v in sweeps))]
+
+    def task_overrides(self, base) -> dict:
+        """TaskConfig fields of this shift, on top of the run's training task `base`."""
+        from adaptgrasp.grammar.dataset import HELD_OUT_OBJECT_SEEDS
+        from adaptgrasp.sim.grippers import held_out_ids
+        from adaptgrasp.sim.objects import HELD_OUT_FAMILIES, TRAIN_FAMILIES
+
+        overrides: dict = {}
+        if self.objects == "held_out_seeds":
+            overrides.update(object_families=TRAIN_FAMILIES, object_seeds=HELD_OUT_OBJECT_SEEDS, object_ids=())
+        elif self.objects == "held_out_families":
+            overrides.update(object_families=HELD_OUT_FAMILIES, object_seeds=(0, 200), object_ids=())
+        elif self.objects != "train":
+            overrides.update(mesh_folder=str(self.objects), object_ids=())
+        if self.grippers == "held_out":
+            overrides["gripper_ids"] = tuple(held_out_ids(100))
+        _, ranges = parse_physics(self.physics)
+        if ranges:
+            overrides.update(randomize_physics=True, physics_ranges=dataclasses.replace(
+                base.physics_ranges, bounds={**base.physics_ranges.bounds, **ranges}))
+        sensor = dataclasses.replace(base.sensor, width=self.resolution, height=self.resolution,
+                                     position_jitter=self.camera_jitter, lookat_jitter=self.camera_jitter,
+                                     rgb_noise=self.image_noise, depth_noise=self.image_noise / 255 * 0.01)
+        overrides["sensor"] = sensor
+        if self.fovy is not None:
+            overrides["camera"] = dataclasses.replace(base.camera, fovy=self.fovy)
+        overrides["clutter"] = self.clutter
+        return overrides
+
+
+class ContextShift(gym.Wrapper):
+    """Changes the e the policy sees (observation and the reset info the encoder reads); the true e stays in
+    info["e_true"]."""
+
+    def __init__(self, env, noise: float, mode: str, seed: int):
+        super().__init__(env)
+        self.noise, self.mode = noise, mode
+        self.rng = np.random.default_rng(seed)
+        self._previous = None
+        self._seen = None
+
+    def _shifted(self, e: np.ndarray) -> np.ndarray:
+        if self.mode == "zero":
+            seen = np.zeros_like(e)
+        elif self.mode == "stale":
+            seen = self._previous if self._previous is not None else e
+        else:
+            seen = e
+        if self.noise > 0:
+            seen = np.clip(seen + self.rng.normal(0.0, self.noise, e.shape), -1.0, 1.0)
+        return np.asarray(seen, np.float32)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        true = np.asarray(info["e"], np.float32)
+        self._seen = self._shifted(true)
+        self._previous = true
+        info["e_true"], info["e"] = true, self._seen.copy()
+        return {**obs, "e": self._seen.copy()}, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info["e_true"], info["e"] = info["e"], self._seen.copy()
+        return {**obs, "e": self._seen.copy()}, reward, terminated, truncated, info
+
+
+def _camera(info: dict) -> dict | None:
+    snapshot = info.get("snapshot")
+    if snapshot is None:
+        return None
+    k = np.asarray(snapshot["intrinsics"])
+    height = np.asarray(snapshot["depth"]).shape[0]
+    return {"position": [round(float(v), 5) for v in snapshot["camera_position"]],
+            "fovy_deg": round(float(np.degrees(2 * np.arctan(height / (2 * k[1, 1])))), 3),
+            "resolution": int(height)}
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def run_episodes(policy, env, spec: EvalSpec, progress: bool = False) -> list[dict]:
+    """Every cell's episodes with the deterministic policy; one record per episode."""
+    from tqdm import tqdm
+
+    cells = spec.cells()
+    records = []
+    bar = tqdm(total=len(cells) * spec.episodes, disable=not progress, desc="eval", unit="ep")
+    for c, forced in enumerate(cells):
+        for i in range(spec.episodes):
+            seed = spec.seed + i
+            obs, info = env.reset(seed=seed, options={"physics": forced} if forced else None)
+            first = info
+            saturated = [name for name, flag in env.unwrapped.e_saturated.items() if flag]
+            total, length, done = 0.0, 0, False
+            while not done:
+                action, _ = policy.predict(obs, deterministic=True)
+                obs, reward, terminated, truncated, info = env.step(action)
+                total += float(reward)
+                length += 1
+                done = terminated or truncated
+            records.append({
+                "cell": c, "cell_physics": forced, "seed": seed, "success": bool(info["success"]),
+                "return": round(total, 4), "length": length, "failure": info["failure"] or "none",
+                "physics": first["physics"], "e": [round(float(v), 5) for v in first["e_true"]],
+                "e_observed": [round(float(v), 5) for v in first["e"]],
+                "e_saturated": saturated, "object_id": first["object_id"],
+                "gripper_id": int(first["gripper_id"]), "camera": _camera(first),
+            })
+            bar.update()
+    bar.close()
+    return records
+
+
+def summarize(records: list[dict], spec: EvalSpec) -> dict:
+    cells = []
+    for c, forced in enumerate(spec.cells()):
+        rows = [r for r in records if r["cell"] == c]
+        success = [float(r["success"]) for r in rows]
+        failures: dict[str, int] = {}
+        for r in rows:
+            failures[r["failure"]] = failures.get(r["failure"], 0) + 1
+        low, high = bootstrap_ci(success)
+        cells.append({"physics": forced, "episodes": len(rows), "success_rate": float(np.mean(success)),
+                      "success_ci95": [low, high], "mean_return": float(np.mean([r["return"] for r in rows])),
+                      "outcome_rates": {k: v / len(rows) for k, v in sorted(failures.items())},
+                      "e_saturated_fraction": float(np.mean([bool(r["e_saturated"]) for r in rows]))})
+    saturated = sorted({name for r in records for name in r["e_saturated"]})
+    success = [float(r["success"]) for r in records]
+    summary = {"spec": dataclasses.asdict(spec), "episodes": len(records),
+               "success_rate": float(np.mean(success)), "success_ci95": list(bootstrap_ci(success)),
+               "cells": cells, "e_saturated_parameters": saturated}
+    if saturated:
+        summary["note"] = (f"e saturated at +-1 for {saturated} in some episodes: those physics lie beyond the "
+                           "normalization ranges, so the policy sees them as the range edge")
+    return summary
+
+
+def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool = True) -> dict:
+    """Evaluate a training run's policy (final, else latest checkpoint) under `spec`; writes out_dir/episodes.jsonl
+    and out_dir/summary.json (an existing non-empty out_dir is refused: results are never overwritten)."""
+    from adaptgrasp.learning.config import TrainConfig
+    from adaptgrasp.learning.train import load_policy
+    from adaptgrasp.learning.variants import make_variant_env
+
+    run, out = Path(run_dir), Path(out_dir)
+    config_path = run / "config.json"
+    if not config_path.exists():
+        raise ValueError(f"{run} is not a training run folder (no config.json)")
+    if out.exists() and any(out.iterdir()):
+        raise ValueError(f"{out} already holds results; choose another --out")
+    config = TrainConfig.from_dict(json.loads(config_path.read_text()))
+    base = config.task.task_config()
+    spec.cells()  # argument errors now, before loading anything
+    task_config = base.replace(**spec.task_overrides(base))
+    grammar = None if config.variant in ("state", "visual") else config.grammar
+    policy = load_policy(run)
+    env = make_variant_env(config.variant, task_config, grammar,
+                           inner=lambda e: ContextShift(e, spec.e_noise, spec.e_mode, spec.seed))
+    try:
+        records = run_episodes(policy, env, spec, progress)
+    finally:
+        env.close()
+    summary = {"run": str(run), "variant": config.variant, "seed": config.seed, **summarize(records, spec)}
+    out.mkdir(parents=True, exist_ok=True)
+    _write_atomic(out / "episodes.jsonl", "".join(json.dumps(r) + "\n" for r in records))
+    _write_atomic(out / "summary.json", json.dumps(summary, indent=1))
+    return summary
+
+
+def read_records(path) -> list[dict]:
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]

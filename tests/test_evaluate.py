@@ -1,0 +1,130 @@
+"""`adaptgrasp eval`: seeded, deterministic episode records under context shift, and the e-saturation report."""
+
+import json
+
+import numpy as np
+import pytest
+
+from adaptgrasp.evaluation.evaluate import (
+    ContextShift,
+    EvalSpec,
+    evaluate_run,
+    read_records,
+    run_episodes,
+    summarize,
+)
+from adaptgrasp.learning.variants import make_variant_env
+from adaptgrasp.sim.physics import PARAM_NAMES
+from adaptgrasp.sim.task import TaskConfig
+
+
+class AlwaysOpen:
+    """Stays where it starts with the gripper open."""
+
+    def predict(self, obs, deterministic=True):
+        return np.array([0.0, 0.0, 0.0, -1.0], np.float32), None
+
+
+class Seeded:
+    """A fixed pseudo-random function of the observation: deterministic, but it moves and closes."""
+
+    def predict(self, obs, deterministic=True):
+        rng = np.random.default_rng(int(abs(np.asarray(obs).sum()) * 1e4) % 2**32)
+        return rng.uniform(-1, 1, 4).astype(np.float32), None
+
+
+def _env(spec: EvalSpec, base: TaskConfig = TaskConfig()):
+    task = base.replace(**spec.task_overrides(base))
+    return make_variant_env("state", task, inner=lambda e: ContextShift(e, spec.e_noise, spec.e_mode, spec.seed))
+
+
+@pytest.mark.parametrize("field, value, match", [
+    ("episodes", 0, "episodes"),
+    ("objects", "somewhere", "objects"),
+    ("grippers", "big", "grippers"),
+    ("e_mode", "guess", "e_mode"),
+    ("e_noise", -0.1, "e_noise"),
+    ("physics", ("mu_obj=lots",), "mu_obj"),
+    ("physics", ("friction=0.2",), "accepted names"),
+    ("physics", ("mu_obj=0.9:0.1",), "low"),
+    ("sweep", ("mu_obj=0.2", "mass_scale=1", "gravity_z=-9"), "at most two"),
+    ("fovy", 200.0, "fovy"),
+])
+def test_bad_spec_names_the_field(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        EvalSpec(**{field: value})
+
+
+def test_sweep_and_grid_cells():
+    assert EvalSpec().cells() == [{}]
+    grid = EvalSpec(physics=("gravity_z=-9.81",), sweep=("mu_obj=0.2,1.2", "mass_scale=0.6,1.6")).cells()
+    assert len(grid) == 4 and all(c["gravity_z"] == -9.81 for c in grid)
+    assert {(c["mu_obj"], c["mass_scale"]) for c in grid} == {(0.2, 0.6), (0.2, 1.6), (1.2, 0.6), (1.2, 1.6)}
+    with pytest.raises(ValueError, match="both swept"):
+        EvalSpec(physics=("mu_obj=0.2",), sweep=("mu_obj=0.2,0.4",))
+
+
+def test_always_open_policy_scores_zero_as_no_grasp():
+    spec = EvalSpec(episodes=4, seed=11)
+    records = run_episodes(AlwaysOpen(), _env(spec), spec)
+    assert len(records) == 4
+    assert all(not r["success"] and r["failure"] == "no_grasp" for r in records)
+    assert summarize(records, spec)["success_rate"] == 0.0
+
+
+def test_evaluation_is_deterministic_and_records_round_trip(tmp_path):
+    spec = EvalSpec(episodes=3, seed=5, sweep=("mu_obj=0.3,1.0",), e_noise=0.1)
+    first = run_episodes(Seeded(), _env(spec), spec)
+    again = run_episodes(Seeded(), _env(spec), spec)
+    assert first == again and len(first) == 6
+    assert [r["seed"] for r in first] == [5, 6, 7, 5, 6, 7]  # every cell sees the same episodes
+    assert [r["physics"]["mu_obj"] for r in first] == [0.3] * 3 + [1.0] * 3
+    assert any(r["e"] != r["e_observed"] for r in first)  # the policy saw noisy e; the record keeps the true one
+    path = tmp_path / "episodes.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in first))
+    assert read_records(path) == first
+
+
+def test_out_of_range_physics_saturate_e_and_the_summary_says_so():
+    spec = EvalSpec(episodes=2, physics=("mu_obj=0.05", "mass_scale=3"))
+    records = run_episodes(AlwaysOpen(), _env(spec), spec)
+    assert all(r["physics"]["mu_obj"] == 0.05 and r["physics"]["mass_scale"] == 3 for r in records)
+    names = list(PARAM_NAMES)
+    assert all(r["e"][names.index("mu_obj")] == -1.0 and r["e"][names.index("mass_scale")] == 1.0 for r in records)
+    summary = summarize(records, spec)
+    assert summary["e_saturated_parameters"] == ["mass_scale", "mu_obj"]
+    assert "saturated" in summary["note"]
+    inside = EvalSpec(episodes=2, physics=("mu_obj=0.5",))
+    assert "note" not in summarize(run_episodes(AlwaysOpen(), _env(inside), inside), inside)
+
+
+def test_stale_and_zero_context():
+    stale = EvalSpec(episodes=3, e_mode="stale")
+    records = run_episodes(AlwaysOpen(), _env(stale), stale)
+    assert records[0]["e_observed"] == records[0]["e"]  # nothing older to show yet
+    assert records[1]["e_observed"] == records[0]["e"] and records[2]["e_observed"] == records[1]["e"]
+    zero = EvalSpec(episodes=1, e_mode="zero")
+    assert run_episodes(AlwaysOpen(), _env(zero), zero)[0]["e_observed"] == [0.0] * 8
+
+
+def test_evaluate_run_writes_records_and_never_overwrites(tmp_path):
+    from adaptgrasp.learning.config import TaskOptions, TrainConfig
+    from adaptgrasp.learning.train import train
+
+    run = tmp_path / "run"
+    train(run, TrainConfig(variant="state", total_steps=200, n_envs=2, gradient_steps=1, learning_starts=100,
+                           batch_size=32, buffer_size=1_000, net_arch=(16, 16), eval_every=200, eval_episodes=1,
+                           checkpoint_every=200, demo_episodes=0, task=TaskOptions(randomize_physics=False)),
+          progress=False)
+    out = tmp_path / "eval"
+    summary = evaluate_run(run, out, EvalSpec(episodes=2, grippers="held_out", objects="held_out_families"),
+                           progress=False)
+    records = read_records(out / "episodes.jsonl")
+    assert len(records) == 2 and summary["episodes"] == 2
+    assert all(r["gripper_id"] >= 100_000 for r in records)
+    assert all(r["object_id"].split("/")[0] in ("hex_prism", "superquadric") for r in records)
+    assert json.loads((out / "summary.json").read_text())["variant"] == "state"
+    with pytest.raises(ValueError, match="already holds"):
+        evaluate_run(run, out, EvalSpec(episodes=1), progress=False)
+    with pytest.raises(ValueError, match="not a training run"):
+        evaluate_run(tmp_path, tmp_path / "other", EvalSpec(episodes=1), progress=False)
