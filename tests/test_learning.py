@@ -15,7 +15,7 @@ from adaptgrasp.learning.visual import SnapshotReplayBuffer
 
 EASY = TaskOptions(randomize_physics=False, object_ids=("box/0",), gripper_ids=(0,))
 TINY = dict(n_envs=2, gradient_steps=1, learning_starts=100, batch_size=32, buffer_size=2_000, net_arch=(32, 32),
-            eval_every=300, eval_episodes=2, checkpoint_every=300, task=EASY)
+            eval_every=300, eval_episodes=2, checkpoint_every=300, demo_episodes=3, task=EASY)
 
 
 def _rows(path):
@@ -139,6 +139,22 @@ def test_snapshot_buffer_memory_at_500k_transitions_is_bounded():
     assert vectors + images_for_full_buffer < 4e9
     assert buffer.buffer_size * buffer.n_envs == 500_000
     assert buffer.images.nbytes <= 2 * images_for_full_buffer  # the initial table is sized to ~1 image / 40 steps
+
+
+def test_oracle_episodes_seed_the_replay_buffer(tmp_path):
+    from adaptgrasp.learning.demos import scripted_transitions
+    from adaptgrasp.learning.train import DEMO_SEED
+    from adaptgrasp.learning.variants import make_variant_env
+
+    config = TrainConfig(variant="state", total_steps=100, **TINY)
+    train(tmp_path / "run", config, progress=False)
+    buffer = restore(latest_checkpoint(tmp_path / "run")).replay_buffer
+    demo = scripted_transitions(make_variant_env("state", config.task.task_config()), 3, DEMO_SEED)
+    rows = -(-len(demo) // config.n_envs)
+    assert buffer.pos == rows + 100 // config.n_envs  # the oracle's rows first, then the environment steps
+    flat = lambda a: a[:rows].reshape(rows * config.n_envs, -1)[:len(demo)]  # noqa: E731
+    assert np.allclose(flat(buffer.actions), [t["action"] for t in demo])
+    assert np.allclose(flat(buffer.observations), [t["obs"] for t in demo])
 
 
 def test_sac_learns_the_easy_state_task(tmp_path):
