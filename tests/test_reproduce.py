@@ -14,8 +14,8 @@ def test_plan_validates_its_inputs(tmp_path):
     with pytest.raises(ValueError, match="variants"):
         plan("smoke", tmp_path, variants=("pixels",))
     runs = plan("default", tmp_path)["runs"]
-    assert {(c.variant, c.seed) for _, c in runs} == {(v, s) for v in ("latent_env", "latent", "visual")
-                                                      for s in (0, 1, 2)}
+    assert {(c.variant, c.seed) for _, c in runs} == {(v, s) for v in ("latent_env", "latent") for s in (0, 1, 2)}
+    assert {c.variant for _, c in plan("default", tmp_path, variants=("visual",))["runs"]} == {"visual"}
     assert plan("paper", tmp_path)["runs"][0][1].total_steps == 10_000_000
 
 

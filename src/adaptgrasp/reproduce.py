@@ -36,17 +36,20 @@ PRESETS = {
     "smoke": Preset(
         variants=("latent_env", "latent", "visual", "state"), seeds=(0,),
         steps={v: 1_200 for v in VARIANTS},
-        train={"n_envs": 2, "gradient_steps": 1, "learning_starts": 400, "batch_size": 64, "buffer_size": 5_000,
+        train={"n_envs": 2, "gradient_steps": 1, "learning_starts": 400, "demo_episodes": 2, "batch_size": 64, "buffer_size": 5_000,
                "eval_every": 600, "eval_episodes": 2, "checkpoint_every": 600, "net_arch": (64, 64)},
         grammar={"data": {"episodes": 40, "held_out_episodes": 12}, "target_latents": (8, 32), "target_steps": 15,
                  "gripper_steps": 10, "fusion_steps": 40, "n_train_grippers": 8, "width": 4, "checkpoint_every": 10},
         description="every stage in a few minutes, for CI and first contact (numbers mean nothing)",
     ),
     "default": Preset(
-        variants=("latent_env", "latent", "visual"), seeds=(0, 1, 2),
-        steps={"latent_env": 100_000, "latent": 100_000, "visual": 100_000, "state": 100_000},
+        variants=("latent_env", "latent"), seeds=(0, 1, 2),
+        steps={"latent_env": 90_000, "latent": 90_000, "visual": 90_000, "state": 90_000},
         train={}, grammar=None,
-        description="3 variants x 3 seeds at 100k steps each (SAC updates at 0.5 per step bound it: ~3 h here)",
+        description="latent_env and latent x 3 seeds at 90k steps each (~24 min a run at ~65 steps/s, ~2.4 h, plus "
+                    "~26 min for the grammar fit when it is missing: < 3 h here); "
+                    "visual only on request (--variants visual): its CNN makes an update ~27x dearer (656 ms), "
+                    "~8 h for 90k steps on this CPU",
     ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
