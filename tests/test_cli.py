@@ -25,6 +25,11 @@ def test_scripted_json_reports_failures_with_physics(capsys):
     (["scripted", "--mode", "fixed", "--lift-speed", "0"], "lift_speed must lie in"),
     (["scripted", "--families", "teapot"], "object_families"),
     (["data", "grippers", "--n", "0"], "n must be"),
+    (["eval", "outputs/none", "--out", "x", "--episodes", "0"], "eval.episodes"),
+    (["eval", "outputs/none", "--out", "x", "--physics", "mu_obj=0.9:0.1"], "low 0.9"),
+    (["eval", "outputs/none", "--out", "x"], "not a training run folder"),
+    (["robustness", "outputs/none"], "not an `adaptgrasp eval` folder"),
+    (["train", "--out", "x", "--total-steps", "0"], "train.total_steps"),
 ])
 def test_bad_input_fails_before_work_with_a_named_field(args, message, capsys):
     assert main(args) == 2

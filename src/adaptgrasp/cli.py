@@ -185,6 +185,17 @@ class Eval:
 
 
 @dataclass
+class Robustness:
+    """From `adaptgrasp eval` folders (any variants, seeds, shifts): success per cell with mean +- std across seeds
+    and bootstrap 95 % intervals, paired variant differences, sweep curves / grid heatmaps, failure modes per physics
+    bin; robustness.{md,json,html} with the PNG figures beside."""
+
+    evals: tyro.conf.Positional[list[str]]
+    """`adaptgrasp eval` result folders."""
+    out: str = "outputs/robustness"
+
+
+@dataclass
 class Report:
     """The paper's summary table (Markdown, CSV, JSON; mean +- std and bootstrap 95 % intervals across seeds) and
     its 4 x 3 learning-curve figure (PNG, PDF), from the logs of finished or running training runs."""
@@ -221,6 +232,7 @@ Command = Union[
     Annotated[Grammar, tyro.conf.subcommand("grammar")],
     Annotated[Train, tyro.conf.subcommand("train")],
     Annotated[Eval, tyro.conf.subcommand("eval")],
+    Annotated[Robustness, tyro.conf.subcommand("robustness")],
     Annotated[Report, tyro.conf.subcommand("report")],
     Annotated[Reproduce, tyro.conf.subcommand("reproduce")],
 ]
@@ -367,6 +379,17 @@ def _eval(cmd: Eval) -> int:
     return 0
 
 
+def _robustness(cmd: Robustness) -> int:
+    from pathlib import Path
+
+    from adaptgrasp.evaluation.robustness import robustness
+
+    robustness(cmd.evals, cmd.out)
+    print(Path(cmd.out, "robustness.md").read_text())
+    print(f"wrote {cmd.out}/robustness.{{md,json,html}} and its figures")
+    return 0
+
+
 def _report(cmd: Report) -> int:
     from pathlib import Path
 
@@ -406,10 +429,13 @@ def main(argv: list[str] | None = None) -> int:
     global _COMMAND_LINE
     argv = sys.argv[1:] if argv is None else list(argv)
     _COMMAND_LINE = " ".join(["adaptgrasp", *argv])
-    cmd = tyro.cli(Command, args=argv, prog="adaptgrasp", description=__doc__,
-                   config=(tyro.conf.OmitSubcommandPrefixes,))
     handlers = {Demo: _demo, Scripted: _scripted, Data: _data, Bench: _bench, Grammar: _grammar, Train: _train,
-                Eval: _eval, Report: _report, Reproduce: _reproduce}
+                Eval: _eval, Robustness: _robustness, Report: _report, Reproduce: _reproduce}
+    try:  # configuration dataclasses validate themselves while tyro builds them; tyro prints those errors, exits 2
+        cmd = tyro.cli(Command, args=argv, prog="adaptgrasp", description=__doc__,
+                       config=(tyro.conf.OmitSubcommandPrefixes,))
+    except SystemExit as exit:
+        return int(exit.code or 0)
     try:
         return handlers[type(cmd)](cmd)
     except ValueError as error:  # bad input: a clear message, no traceback

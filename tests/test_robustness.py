@@ -1,0 +1,79 @@
+"""Robustness analysis of evaluation records: failure-mode bins, seeded statistics, paired comparisons, the page."""
+
+import json
+
+import numpy as np
+import pytest
+
+from adaptgrasp.evaluation.robustness import failure_modes, paired_difference, robustness, seeded_success
+from adaptgrasp.metrics import bootstrap_ci
+from adaptgrasp.sim.physics import NOMINAL
+
+
+def _record(cell, seed, success, failure, **physics):
+    return {"cell": cell, "cell_physics": {}, "seed": seed, "success": success, "return": 1.0, "length": 10,
+            "failure": "none" if success else failure, "physics": {**NOMINAL.to_dict(), **physics},
+            "e": [0.0] * 8, "e_observed": [0.0] * 8, "e_saturated": [], "object_id": "box/0", "gripper_id": 0,
+            "camera": None}
+
+
+def test_failure_modes_bin_outcomes_by_parameter():
+    low = [_record(0, i, False, "slip", mu_obj=0.2 + 0.01 * i) for i in range(10)]
+    high = [_record(0, 10 + i, True, None, mu_obj=1.0 + 0.01 * i) for i in range(10)]
+    bins = failure_modes(low + high, "mu_obj", bins=2)
+    assert len(bins) == 2 and [b["episodes"] for b in bins] == [10, 10]
+    assert bins[0]["rates"]["slip"] == 1.0 and bins[0]["success_rate"] == 0.0
+    assert bins[1]["success_rate"] == 1.0 and bins[1]["low"] >= 0.29
+    with pytest.raises(ValueError, match="accepted"):
+        failure_modes(low, "friction")
+
+
+def test_bootstrap_interval_covers_the_true_mean_at_about_the_nominal_rate():
+    rng = np.random.default_rng(1)
+    true_mean, covered, trials = 0.3, 0, 300
+    for t in range(trials):
+        sample = rng.binomial(1, true_mean, size=60).astype(float)
+        low, high = bootstrap_ci(sample, n_resamples=2000, seed=t)
+        covered += low <= true_mean <= high
+    assert 0.90 <= covered / trials <= 0.98, covered / trials  # nominal 0.95; the percentile bootstrap runs a bit low
+
+
+def test_paired_difference_and_seeded_success():
+    a = [{"records": [_record(0, i, True, None) for i in range(40)]}]
+    b = [{"records": [_record(0, i, i % 2 == 0, "slip") for i in range(40)]},
+         {"records": [_record(0, i, i % 4 == 0, "slip") for i in range(40)]}]
+    paired = paired_difference(a, b)
+    assert paired["pairs"] == 40 and paired["difference"] == pytest.approx(1 - (0.5 + 0.25) / 2)
+    assert paired["ci95"][0] > 0  # A measurably better
+    stats = seeded_success(b, 0)
+    assert stats["mean"] == pytest.approx(0.375) and stats["seeds"] == 2 and stats["std"] > 0
+    assert stats["ci95"][0] < 0.375 < stats["ci95"][1]
+    with pytest.raises(ValueError, match="share no"):
+        paired_difference(a, [{"records": [_record(0, 999, True, None)]}])
+
+
+def _write_eval(folder, variant, seed, records, cells):
+    folder.mkdir(parents=True)
+    spec = {"episodes": 10, "seed": 0, "sweep": ["mu_obj=0.2,1.0"]}
+    (folder / "summary.json").write_text(json.dumps({"variant": variant, "seed": seed, "spec": spec,
+                                                     "cells": [{"physics": c} for c in cells]}))
+    (folder / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+
+
+def test_robustness_page_from_eval_folders(tmp_path):
+    cells = [{"mu_obj": 0.2}, {"mu_obj": 1.0}]
+    for variant, p_low in (("latent_env", 0.8), ("latent", 0.3)):
+        records = [_record(c, i, bool(i < 10 * (p_low if c == 0 else 1.0)), "slip", mu_obj=cells[c]["mu_obj"])
+                   for c in range(2) for i in range(10)]
+        _write_eval(tmp_path / variant, variant, 0, records, cells)
+    result = robustness([tmp_path / "latent_env", tmp_path / "latent"], tmp_path / "out")
+    (section,) = result["sections"]
+    assert section["variants"]["latent_env"][0]["mean"] == pytest.approx(0.8)
+    (paired,) = section["paired"]
+    assert (paired["a"], paired["b"]) == ("latent_env", "latent")
+    assert paired["difference"] == pytest.approx((0.8 - 0.3) / 2)  # cell 1 ties
+    for name in ("robustness.json", "robustness.md", "robustness.html", "failure_modes.png", section["figure"]):
+        assert (tmp_path / "out" / name).exists(), name
+    assert "failure_modes.png" in (tmp_path / "out" / "robustness.html").read_text()
+    with pytest.raises(ValueError, match="not an `adaptgrasp eval` folder"):
+        robustness([tmp_path], tmp_path / "out2")
