@@ -196,6 +196,19 @@ class Robustness:
 
 
 @dataclass
+class Study:
+    """A grid of training and evaluation jobs (variants x seeds x shift axes) from a TOML file, as Ray tasks: local
+    Ray by default, a cluster with --address. Finished jobs are skipped; results and robustness/ land in one folder."""
+
+    file: tyro.conf.Positional[str]
+    """The study file (see `adaptgrasp.study` for its keys)."""
+    out: str | None = None
+    """Result folder (default: the file's `out`, else outputs/study)."""
+    address: str | None = None
+    """A Ray cluster's address (e.g. ray://head:10001); default: a local Ray on this machine."""
+
+
+@dataclass
 class Report:
     """The paper's summary table (Markdown, CSV, JSON; mean +- std and bootstrap 95 % intervals across seeds) and
     its 4 x 3 learning-curve figure (PNG, PDF), from the logs of finished or running training runs."""
@@ -233,6 +246,7 @@ Command = Union[
     Annotated[Train, tyro.conf.subcommand("train")],
     Annotated[Eval, tyro.conf.subcommand("eval")],
     Annotated[Robustness, tyro.conf.subcommand("robustness")],
+    Annotated[Study, tyro.conf.subcommand("study")],
     Annotated[Report, tyro.conf.subcommand("report")],
     Annotated[Reproduce, tyro.conf.subcommand("reproduce")],
 ]
@@ -390,6 +404,16 @@ def _robustness(cmd: Robustness) -> int:
     return 0
 
 
+def _study(cmd: Study) -> int:
+    from adaptgrasp.study import run_study
+
+    result = run_study(cmd.file, cmd.out, cmd.address)
+    print(f"ran {len(result['done'])} job(s), skipped {len(result['skipped'])} finished one(s)")
+    if result["report"]:
+        print(f"robustness report in {result['report']}/robustness.html")
+    return 0
+
+
 def _report(cmd: Report) -> int:
     from pathlib import Path
 
@@ -430,7 +454,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     _COMMAND_LINE = " ".join(["adaptgrasp", *argv])
     handlers = {Demo: _demo, Scripted: _scripted, Data: _data, Bench: _bench, Grammar: _grammar, Train: _train,
-                Eval: _eval, Robustness: _robustness, Report: _report, Reproduce: _reproduce}
+                Eval: _eval, Robustness: _robustness, Study: _study,
+                Report: _report, Reproduce: _reproduce}
     try:  # configuration dataclasses validate themselves while tyro builds them; tyro prints those errors, exits 2
         cmd = tyro.cli(Command, args=argv, prog="adaptgrasp", description=__doc__,
                        config=(tyro.conf.OmitSubcommandPrefixes,))

@@ -1,0 +1,191 @@
+"""`adaptgrasp study STUDY.toml`: a grid of training and evaluation jobs as Ray tasks, one result folder.
+
+    out = "outputs/study"                 # where everything lands (--out overrides)
+
+    [train]                               # optional: variants x seeds training runs -> runs/<variant>_seed<k>
+    variants = ["latent_env", "latent"]
+    seeds = [0, 1, 2]
+    total_steps = 90000
+    options = { n_envs = 8 }              # any other TrainConfig field ("task" = TaskOptions fields)
+
+    runs = ["outputs/runs/latent_env_seed0"]   # optional: existing run folders to evaluate as well
+
+    [[eval]]                              # any number: every run x every eval -> evals/<name>/<variant>_seed<k>
+    name = "held_out_objects"
+    objects = "held_out_seeds"            # any EvalSpec field
+    episodes = 100
+
+Local Ray by default (one machine; a training job takes `train_cpus` cores, an evaluation `eval_cpus`), or a Ray
+cluster with `--address`; the driver writes nothing but the folders' results. A job whose result exists is skipped
+before anything is submitted (a training run is finished when final/model.zip and summary.json exist with its step
+count; an evaluation when its summary.json exists), and an interrupted training run resumes from its checkpoint. At
+the end `robustness/` holds the report over every evaluation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from adaptgrasp.evaluation.evaluate import EvalSpec
+from adaptgrasp.learning.config import VARIANTS, TrainConfig
+
+STUDY_KEYS = {"out", "train", "runs", "eval", "train_cpus", "eval_cpus"}
+TRAIN_KEYS = {"variants", "seeds", "total_steps", "options"}
+
+
+@dataclass(frozen=True)
+class Job:
+    kind: str
+    """'train' or 'eval'."""
+    out: Path
+    """The job's result folder."""
+    config: object
+    """TrainConfig (train) or EvalSpec (eval)."""
+    run: Path | None = None
+    """The run an evaluation reads."""
+
+    def done(self) -> bool:
+        if self.kind == "eval":
+            return (self.out / "summary.json").exists()
+        summary = self.out / "summary.json"
+        return (self.out / "final" / "model.zip").exists() and summary.exists() and \
+            json.loads(summary.read_text()).get("steps", -1) >= self.config.total_steps
+
+
+def _train_config(variant: str, seed: int, total_steps: int, options: dict) -> TrainConfig:
+    options = dict(options)
+    base = TrainConfig().to_dict()
+    task = {**base.pop("task"), **options.pop("task", {})}
+    unknown = sorted(set(options) - set(base))
+    if unknown:
+        raise ValueError(f"study train.options: unknown TrainConfig fields {unknown}")
+    return TrainConfig.from_dict({**base, **options, "variant": variant, "seed": seed, "total_steps": total_steps,
+                                  "task": task})
+
+
+def load_study(path, out=None) -> dict:
+    """Parse and validate a study file: {"out": Path, "jobs": [Job], "train_cpus", "eval_cpus"}."""
+    path = Path(path)
+    if not path.exists():
+        raise ValueError(f"study file {path} does not exist")
+    try:
+        study = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as error:
+        raise ValueError(f"study file {path}: {error}") from None
+    unknown = sorted(set(study) - STUDY_KEYS)
+    if unknown:
+        raise ValueError(f"study: unknown keys {unknown}; accepted {sorted(STUDY_KEYS)}")
+    root = Path(out or study.get("out", "outputs/study"))
+    jobs: list[Job] = []
+    runs: list[Path] = []
+    train = study.get("train")
+    if train is not None:
+        unknown = sorted(set(train) - TRAIN_KEYS)
+        if unknown:
+            raise ValueError(f"study [train]: unknown keys {unknown}; accepted {sorted(TRAIN_KEYS)}")
+        variants, seeds = train.get("variants", ["latent_env"]), train.get("seeds", [0])
+        bad = [v for v in variants if v not in VARIANTS]
+        if bad:
+            raise ValueError(f"study train.variants {bad}: accepted {list(VARIANTS)}")
+        for variant in variants:
+            for seed in seeds:
+                config = _train_config(variant, seed, train.get("total_steps", TrainConfig.total_steps),
+                                       train.get("options", {}))
+                folder = root / "runs" / f"{variant}_seed{seed}"
+                jobs.append(Job("train", folder, config))
+                runs.append(folder)
+    for run in study.get("runs", []):
+        if not (Path(run) / "config.json").exists():
+            raise ValueError(f"study runs: {run} is not a training run folder (no config.json)")
+        runs.append(Path(run))
+    names = set()
+    for entry in study.get("eval", []):
+        entry = dict(entry)
+        name = entry.pop("name", None)
+        if not name or name in names or "/" in name:
+            raise ValueError(f"study [[eval]]: every entry needs a unique name without '/', got {name!r}")
+        names.add(name)
+        fields = {f.name for f in dataclasses.fields(EvalSpec)}
+        unknown = sorted(set(entry) - fields)
+        if unknown:
+            raise ValueError(f"study eval {name!r}: unknown EvalSpec fields {unknown}")
+        spec = EvalSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in entry.items()})
+        spec.cells()
+        for run in runs:
+            jobs.append(Job("eval", root / "evals" / name / run.name, spec, run=run))
+    if not jobs:
+        raise ValueError("study: nothing to do (give [train] and/or runs, and [[eval]] entries)")
+    cpus = {k: study.get(k, default) for k, default in (("train_cpus", 2), ("eval_cpus", 1))}
+    for key, value in cpus.items():
+        if not isinstance(value, (int, float)) or value <= 0:
+            raise ValueError(f"study {key} must be a number > 0, got {value!r}")
+    return {"out": root, "jobs": jobs, **cpus}
+
+
+def _train_job(cwd: str, out: str, config: TrainConfig) -> str:
+    import os
+
+    from adaptgrasp.learning.train import train
+
+    os.chdir(cwd)  # relative paths in configs (e.g. the grammar folder) mean what they mean to the driver
+    train(out, config, resume=Path(out, "config.json").exists(), progress=False)
+    return out
+
+
+def _eval_job(cwd: str, run: str, out: str, spec: EvalSpec, _after=None) -> str:
+    import os
+
+    from adaptgrasp.evaluation.evaluate import evaluate_run
+
+    os.chdir(cwd)
+    evaluate_run(run, out, spec, progress=False)
+    return out
+
+
+def run_study(path, out=None, address: str | None = None) -> dict:
+    """Run the study's unfinished jobs on Ray; returns {"done": [folders run now], "skipped": [...], "report"}."""
+    study = load_study(path, out)
+    pending = [job for job in study["jobs"] if not job.done()]
+    skipped = [str(job.out) for job in study["jobs"] if job.done()]
+    ran: list[str] = []
+    if pending:
+        import ray
+
+        started_here = not ray.is_initialized()
+        if started_here:
+            if address:
+                ray.init(address=address, log_to_driver=False)
+            else:
+                ray.init(include_dashboard=False, log_to_driver=False, object_store_memory=100 * 1024**2)
+        try:
+            train_task = ray.remote(num_cpus=study["train_cpus"], max_retries=0)(_train_job)
+            eval_task = ray.remote(num_cpus=study["eval_cpus"], max_retries=0)(_eval_job)
+            cwd = str(Path.cwd())
+            trained = {}
+            for job in pending:
+                if job.kind == "train":
+                    job.out.parent.mkdir(parents=True, exist_ok=True)
+                    trained[job.out] = train_task.remote(cwd, str(job.out.resolve()), job.config)
+            refs = list(trained.values())
+            for job in pending:
+                if job.kind == "eval":
+                    job.out.parent.mkdir(parents=True, exist_ok=True)
+                    after = trained.get(job.run)  # an evaluation waits for the run it reads
+                    refs.append(eval_task.remote(cwd, str(job.run.resolve()), str(job.out.resolve()), job.config,
+                                                 after))
+            ran = [str(Path(p)) for p in ray.get(refs)]
+        finally:
+            if started_here:
+                ray.shutdown()
+    report = None
+    evals = [job.out for job in study["jobs"] if job.kind == "eval" and job.done()]
+    if evals:
+        from adaptgrasp.evaluation.robustness import robustness
+
+        report = study["out"] / "robustness"
+        robustness(evals, report)
+    return {"done": ran, "skipped": skipped, "report": str(report) if report else None}

@@ -1,0 +1,66 @@
+"""`adaptgrasp study`: a TOML grid of training and evaluation jobs on local Ray; a rerun does no work."""
+
+import json
+
+import pytest
+
+from adaptgrasp.study import load_study, run_study
+
+STUDY = """
+[train]
+variants = ["state"]
+seeds = [0]
+total_steps = 200
+
+[train.options]
+n_envs = 2
+gradient_steps = 1
+learning_starts = 100
+batch_size = 32
+buffer_size = 1000
+net_arch = [16, 16]
+eval_every = 200
+eval_episodes = 1
+checkpoint_every = 200
+demo_episodes = 0
+task = { randomize_physics = false }
+
+[[eval]]
+name = "held_out_grippers"
+grippers = "held_out"
+episodes = 2
+"""
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[train]\nvariants = ['pixels']\n[[eval]]\nname='a'\n", "train.variants"),
+    ("[train]\noptions = { gama = 0.9 }\n", "unknown TrainConfig fields"),
+    ("runs = ['nowhere']\n[[eval]]\nname = 'a'\n", "not a training run folder"),
+    ("[[eval]]\nname = 'a'\nepisodes = 0\n", "eval.episodes"),
+    ("[[eval]]\nname = 'a'\nwhatever = 1\n", "unknown EvalSpec fields"),
+    ("colour = 'red'\n", "unknown keys"),
+    ("", "nothing to do"),
+    ("[train\n", "study file"),
+])
+def test_bad_study_files_fail_before_any_job(tmp_path, text, match):
+    path = tmp_path / "study.toml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=match):
+        load_study(path, tmp_path / "out")
+
+
+def test_two_job_study_on_local_ray_and_a_rerun_does_nothing(tmp_path):
+    path = tmp_path / "study.toml"
+    path.write_text(STUDY)
+    out = tmp_path / "study"
+    first = run_study(path, out)
+    assert len(first["done"]) == 2 and first["skipped"] == []
+    run = out / "runs" / "state_seed0"
+    assert json.loads((run / "summary.json").read_text())["steps"] == 200
+    records = (out / "evals" / "held_out_grippers" / "state_seed0" / "episodes.jsonl").read_text().splitlines()
+    assert len(records) == 2 and all(json.loads(r)["gripper_id"] >= 100_000 for r in records)
+    assert (out / "robustness" / "robustness.html").exists()
+    stamp = (run / "summary.json").stat().st_mtime_ns
+    again = run_study(path, out)
+    assert again["done"] == [] and len(again["skipped"]) == 2
+    assert (run / "summary.json").stat().st_mtime_ns == stamp
