@@ -77,3 +77,21 @@ def test_robustness_page_from_eval_folders(tmp_path):
     assert "failure_modes.png" in (tmp_path / "out" / "robustness.html").read_text()
     with pytest.raises(ValueError, match="not an `adaptgrasp eval` folder"):
         robustness([tmp_path], tmp_path / "out2")
+
+
+def test_report_command_gains_the_robustness_section(tmp_path, capsys):
+    from adaptgrasp.cli import main
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"variant": "latent_env", "seed": 0, "total_steps": 5000}))
+    (run / "episodes.csv").write_text("step,success,return,length,failure\n"
+                                      + "".join(f"{50 * (i + 1)},1,10.0,50,\n" for i in range(100)))
+    cells = [{"mu_obj": 0.2}, {"mu_obj": 1.0}]
+    _write_eval(tmp_path / "eval", "latent_env", 0, [_record(c, i, True, None, **cells[c]) for c in range(2)
+                                                     for i in range(5)], cells)
+    out = tmp_path / "report"
+    assert main(["report", str(run), "--out", str(out), "--evals", str(tmp_path / "eval")]) == 0
+    assert (out / "summary.md").exists() and (out / "robustness" / "robustness.html").exists()
+    assert main(["report", str(run), "--out", str(out), "--evals", str(tmp_path)]) == 2
+    assert "not an `adaptgrasp eval` folder" in capsys.readouterr().err

@@ -220,6 +220,8 @@ class Report:
     """Rolling-success window, episodes."""
     log_every: int = 1000
     """Steps between logged points of the success trace (what N_tau and N_first are computed on)."""
+    evals: list[str] = field(default_factory=list)
+    """`adaptgrasp eval` folders: adds the robustness section (robustness.html and figures in OUT/robustness)."""
 
 
 @dataclass
@@ -419,9 +421,19 @@ def _report(cmd: Report) -> int:
 
     from adaptgrasp.evaluation.report import report
 
+    if cmd.evals:  # checked before the (slower) learning report
+        from adaptgrasp.evaluation.robustness import load_eval
+
+        for folder in cmd.evals:
+            load_eval(folder)
     report(cmd.runs, cmd.out, cmd.window, cmd.log_every)
     print(Path(cmd.out, "summary.md").read_text())
     print(f"wrote {cmd.out}/summary.{{md,csv,json}} and {cmd.out}/learning_curves.{{png,pdf}}")
+    if cmd.evals:
+        from adaptgrasp.evaluation.robustness import robustness
+
+        robustness(cmd.evals, Path(cmd.out) / "robustness")
+        print(f"wrote {cmd.out}/robustness/robustness.{{md,json,html}} and its figures")
     return 0
 
 
