@@ -32,7 +32,7 @@ def _clone(transitions: list[dict], steps: int, seed: int):
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
-    return lambda obs: net((torch.as_tensor(obs)[None] - mean) / std)[0].detach().numpy(), float(loss), int(clean.sum())
+    return lambda obs: net((torch.as_tensor(obs)[None] - mean) / std)[0].detach().numpy(), loss.item(), int(clean.sum())
 
 
 def run(grammar_dir, episodes: int = 400, rollouts: int = 60, steps: int = 3000, seed: int = 0) -> dict:
@@ -45,7 +45,7 @@ def run(grammar_dir, episodes: int = 400, rollouts: int = 60, steps: int = 3000,
 
     if episodes < 2 or rollouts < 1 or steps < 1:
         raise ValueError("episodes must be >= 2, rollouts and steps >= 1")
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)  # a success measurement, not a timing: leave the other core to other work
     result = {"machine": machine(), "oracle_episodes": episodes, "rollouts": rollouts, "fit_steps": steps,
               "variant": "latent_env", "cloning": {}}
     for proprioception in (False, True):
