@@ -310,6 +310,9 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
     spec.cells()  # argument errors now, before loading anything
     task_config = base.replace(**spec.task_overrides(base))
     grammar = None if config.variant in ("state", "visual") else config.grammar
+    import torch
+
+    torch.set_num_threads(1)  # one observation at a time: more threads only contend with parallel evaluations
     policy = load_policy(run)
     env = make_variant_env(config.variant, task_config, grammar,
                            inner=lambda e: ContextShift(e, spec.e_noise, spec.e_mode, spec.seed))
