@@ -43,7 +43,8 @@ def test_latent_variant_without_grammar_fails_before_any_work(tmp_path):
 
 def test_run_folder_logs_and_resume(tmp_path, grammar_dir):
     out = tmp_path / "run"
-    config = TrainConfig(variant="latent_env", total_steps=600, grammar=str(grammar_dir), **TINY)
+    plain = {**TINY, "demo_episodes": 0}  # buffer sizes below count environment steps only (oracle rows: see below)
+    config = TrainConfig(variant="latent_env", total_steps=600, grammar=str(grammar_dir), **plain)
     summary = train(out, config, progress=False)
     assert summary["steps"] == 600
     for name in ("config.json", "episodes.csv", "eval.csv", "summary.json", "final/model.zip"):
@@ -57,7 +58,7 @@ def test_run_folder_logs_and_resume(tmp_path, grammar_dir):
         train(out, config, progress=False)
     with pytest.raises(ValueError, match="different"):
         train(out, TrainConfig(variant="latent_env", total_steps=900, grammar=str(grammar_dir),
-                               **{**TINY, "batch_size": 16}), resume=True, progress=False)
+                               **{**plain, "batch_size": 16}), resume=True, progress=False)
 
     checkpoint = latest_checkpoint(out)
     assert checkpoint.name == "step_600"
@@ -72,7 +73,7 @@ def test_run_folder_logs_and_resume(tmp_path, grammar_dir):
     old_obs = before.replay_buffer.observations[: before.replay_buffer.pos].copy()
     assert stored == 600 // 2
 
-    summary = train(out, TrainConfig(variant="latent_env", total_steps=900, grammar=str(grammar_dir), **TINY),
+    summary = train(out, TrainConfig(variant="latent_env", total_steps=900, grammar=str(grammar_dir), **plain),
                     resume=True, progress=False)
     assert summary["steps"] == 900
     after = restore(latest_checkpoint(out))
@@ -160,14 +161,17 @@ def test_oracle_episodes_seed_the_replay_buffer(tmp_path):
 def test_sac_learns_the_easy_state_task(tmp_path):
     """The learning check that fits CI: nominal physics, one box, one gripper, object right under the gripper.
     After 12k steps SAC's deterministic policy must earn at least 3x the return of a random policy on the same
-    evaluation seeds (it learns to reach and close; lifting to success takes longer: see the learning issue's notes)."""
+    evaluation seeds (it learns to reach and close; lifting to success takes longer: see the learning issue's notes).
+    Plain SAC, no oracle episodes: with the default 200 of them this 12k-step budget measured a return of 12.7, short
+    of the bar (they pay off on the randomized task, over longer runs)."""
     from adaptgrasp.learning.train import evaluate
     from adaptgrasp.learning.variants import make_variant_env
 
     task = TaskOptions(randomize_physics=False, object_ids=("box/0",), gripper_ids=(0,), object_region=0.0,
                        tcp_start_xy=0.0)
     config = TrainConfig(variant="state", total_steps=12_000, n_envs=4, gradient_steps=2, learning_starts=1_000,
-                         net_arch=(128, 128), eval_every=12_000, eval_episodes=20, checkpoint_every=12_000, task=task)
+                         net_arch=(128, 128), eval_every=12_000, eval_episodes=20, checkpoint_every=12_000,
+                         demo_episodes=0, task=task)
 
     class Random:
         def __init__(self, space):

@@ -57,12 +57,12 @@ def test_latent_code_differs_between_episodes(grammar_dir):
 
 
 def test_visual_variant_holds_the_first_snapshot():
-    env = make_variant_env("visual")
+    env = make_variant_env("visual", TaskConfig(proprioception=True))
     trace = _rollout(env, seed=2)
     assert env.observation_space["image"].shape == (4, 64, 64)
     first = trace[0]["image"]
     assert first.dtype == np.uint8 and first.shape == (4, 64, 64)
-    assert env.observation_space["p"].shape == (5,)  # displacement, finger gap, TCP height (default)
+    assert env.observation_space["p"].shape == (5,)  # displacement, finger gap, TCP height
     assert all(np.array_equal(o["image"], first) for o in trace)
     assert not all(np.array_equal(o["p"], trace[0]["p"]) for o in trace)
     assert env.observation_space.contains(trace[-1])
