@@ -255,16 +255,16 @@ Command = Union[
 
 
 def _parse_physics(pairs: list[str]) -> dict[str, float]:
-    forced = {}
+    """--physics NAME=VALUE pairs (fixed values only), parsed as `adaptgrasp eval` parses them."""
+    from adaptgrasp.evaluation.evaluate import parse_physics
+
     for pair in pairs:
-        name, sep, value = pair.partition("=")
-        if not sep:
+        if "=" not in pair:
             raise ValueError(f"--physics expects NAME=VALUE, got {pair!r}")
-        try:
-            forced[name] = float(value)
-        except ValueError:
-            raise ValueError(f"--physics {name}: {value!r} is not a number") from None
-    return forced
+    fixed, ranges = parse_physics(pairs)
+    if ranges:
+        raise ValueError(f"--physics takes fixed values (NAME=VALUE) here, got ranges for {sorted(ranges)}")
+    return fixed
 
 
 def _scripted(cmd: Scripted) -> int:

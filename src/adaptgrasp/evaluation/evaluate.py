@@ -48,7 +48,7 @@ def _parse_value(name: str, text: str) -> float:
 
 def _check_name(name: str, what: str) -> str:
     if name not in PARAM_NAMES:
-        raise ValueError(f"{what} {name!r}: accepted names {list(PARAM_NAMES)}")
+        raise ValueError(f"{what}: unknown physics parameter {name!r}; accepted names {list(PARAM_NAMES)}")
     return name
 
 
