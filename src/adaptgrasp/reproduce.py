@@ -47,9 +47,9 @@ PRESETS = {
         steps={"latent_env": 90_000, "latent": 90_000, "visual": 90_000, "state": 90_000},
         train={}, grammar=None,
         description="latent_env and latent x 3 seeds at 90k steps each (~24 min a run at ~65 steps/s, ~2.4 h, plus "
-                    "~26 min for the grammar fit when it is missing: < 3 h here); "
+                    "~26 min for the grammar fit when it is missing: ~2.9 h here, estimated); "
                     "visual only on request (--variants visual): its CNN makes an update ~27x dearer (656 ms), "
-                    "~8 h for 90k steps on this CPU",
+                    "~8 h for 90k steps on this CPU (estimated)",
     ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
