@@ -1,8 +1,9 @@
 """Oracle episodes for seeding the replay buffer: what they hold and how they enter SB3's buffer."""
 
 import numpy as np
+import pytest
 from gymnasium import spaces
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 
 from adaptgrasp.learning.demos import add_to_buffer, scripted_transitions
 from adaptgrasp.learning.variants import make_variant_env
@@ -29,17 +30,40 @@ def test_oracle_episodes_succeed_and_alternate_noise():
     env.close()
 
 
-def test_add_to_buffer_keeps_rows_dones_and_timeouts():
+def _toy_transitions():
+    """Episodes [0 1 2] (terminated), [3 4] (time limit), [5] (terminated); reward i, obs i, next_obs i + 1."""
+    return [{"obs": np.full(2, i, np.float32), "next_obs": np.full(2, i + 1, np.float32),
+             "action": np.full(1, 0.1 * i, np.float32), "reward": float(i),
+             "terminated": i in (2, 5), "truncated": i == 4, "success": False} for i in range(6)]
+
+
+def test_add_to_buffer_puts_whole_episodes_in_columns():
     box = spaces.Box(-np.inf, np.inf, (2,), np.float32)
-    action_space = spaces.Box(-1, 1, (1,), np.float32)
-    buffer = ReplayBuffer(100, box, action_space, device="cpu", n_envs=4)
-    transitions = [{"obs": np.full(2, i, np.float32), "next_obs": np.full(2, i + 1, np.float32),
-                    "action": np.full(1, 0.1 * (i % 10), np.float32), "reward": float(i),
-                    "terminated": i == 2, "truncated": i == 4, "success": False} for i in range(6)]
-    rows = add_to_buffer(buffer, transitions)
-    assert rows == 2 and buffer.pos == 2
-    stored = buffer.observations[:2].reshape(-1, 2)[:, 0]
-    assert list(stored) == [0, 1, 2, 3, 4, 5, 4, 5]  # the partial last row repeats its own transitions
-    assert list(buffer.rewards[:2].ravel()) == [0, 1, 2, 3, 4, 5, 4, 5]
-    assert list(buffer.dones[:2].ravel()) == [0, 0, 1, 0, 1, 0, 1, 0]
-    assert list(buffer.timeouts[:2].ravel()) == [0, 0, 0, 0, 1, 0, 1, 0]  # truncation is not termination
+    buffer = ReplayBuffer(100, box, spaces.Box(-1, 1, (1,), np.float32), device="cpu", n_envs=4)
+    rows = add_to_buffer(buffer, _toy_transitions())
+    assert rows == 3 and buffer.pos == 3
+    # columns: episode 1, episode 2 (its last transition repeated), episode 3 (repeated), episode 1 again
+    assert buffer.observations[:3, :, 0].T.tolist() == [[0, 1, 2], [3, 4, 4], [5, 5, 5], [0, 1, 2]]
+    assert buffer.rewards[:3].T.tolist() == [[0, 1, 2], [3, 4, 4], [5, 5, 5], [0, 1, 2]]
+    assert buffer.dones[:3].T.tolist() == [[0, 0, 1], [0, 1, 1], [1, 1, 1], [0, 0, 1]]
+    # truncation is not termination
+    assert buffer.timeouts[:3].T.tolist() == [[0, 0, 0], [0, 1, 1], [0, 0, 0], [0, 0, 0]]
+
+
+def test_oracle_episodes_give_n_step_returns_that_stop_at_episode_ends():
+    box = spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    buffer = NStepReplayBuffer(100, box, spaces.Box(-1, 1, (1,), np.float32), device="cpu", n_envs=1,
+                               n_steps=3, gamma=0.5)
+    add_to_buffer(buffer, _toy_transitions())
+    samples = buffer._get_samples(np.array([0, 1, 3, 5]))
+    # 0 + .5 * 1 + .25 * 2; 1 + .5 * 2; 3 + .5 * 4 (cut by the time limit); 5 (terminal)
+    assert samples.rewards.ravel().tolist() == [1.0, 2.0, 5.0, 5.0]
+    assert samples.next_observations[:, 0].tolist() == [3, 3, 5, 6]
+    assert samples.discounts.ravel().tolist() == [0.125, 0.25, 0.25, 0.5]
+
+
+def test_add_to_buffer_refuses_an_unfinished_episode():
+    box = spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    buffer = ReplayBuffer(100, box, spaces.Box(-1, 1, (1,), np.float32), device="cpu", n_envs=2)
+    with pytest.raises(ValueError, match="finished episode"):
+        add_to_buffer(buffer, _toy_transitions()[:4])

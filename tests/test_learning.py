@@ -29,10 +29,18 @@ def _rows(path):
     ("gamma", 1.0, "gamma"),
     ("n_envs", 100, "n_envs"),
     ("net_arch", (), "net_arch"),
+    ("n_steps", 0, "n_steps"),
+    ("n_steps", 50, "n_steps"),
+    ("target_entropy", float("nan"), "target_entropy"),
 ])
 def test_bad_training_config_names_the_field(field, value, match):
     with pytest.raises(ValueError, match=match):
         TrainConfig(**{field: value})
+
+
+def test_visual_variant_refuses_n_step_returns():
+    with pytest.raises(ValueError, match="n_steps must be 1 for the visual"):
+        TrainConfig(variant="visual", n_steps=3)
 
 
 def test_latent_variant_without_grammar_fails_before_any_work(tmp_path):
@@ -83,6 +91,26 @@ def test_run_folder_logs_and_resume(tmp_path, grammar_dir):
     assert steps == sorted(steps) and steps[-1] <= 900 and any(s > 600 for s in steps)
     assert [int(r["step"]) for r in _rows(out / "eval.csv")] == [300, 600, 900]
     assert json.loads((out / "config.json").read_text())["total_steps"] == 900
+
+
+def test_n_step_run_keeps_its_returns_and_entropy_target_across_resume(tmp_path):
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    out = tmp_path / "run"
+    config = TrainConfig(variant="state", total_steps=300, n_steps=3, gamma=0.9, target_entropy=-2.0, **TINY)
+    train(out, config, progress=False)
+    model = restore(latest_checkpoint(out))
+    assert isinstance(model.replay_buffer, NStepReplayBuffer)
+    assert (model.replay_buffer.n_steps, model.replay_buffer.gamma) == (3, 0.9)
+    assert model.target_entropy == -2.0 * 4  # per action dimension x 4 dimensions
+    # the oracle episodes come first, one whole episode per column: every column's first episode ends in a done
+    first_rows = model.replay_buffer.dones[:50]
+    assert all(first_rows[:, j].any() for j in range(config.n_envs))
+    train(out, TrainConfig(variant="state", total_steps=600, n_steps=3, gamma=0.9, target_entropy=-2.0, **TINY),
+          resume=True, progress=False)
+    resumed = restore(latest_checkpoint(out))
+    assert resumed.num_timesteps == 600 and isinstance(resumed.replay_buffer, NStepReplayBuffer)
+    assert resumed.target_entropy == -8.0
 
 
 def test_loaded_policy_gives_identical_deterministic_actions(tmp_path):

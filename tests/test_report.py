@@ -57,3 +57,15 @@ def test_report_refuses_folders_that_are_not_runs(tmp_path):
         report([tmp_path], tmp_path / "out")
     with pytest.raises(ValueError, match="at least one"):
         report([], tmp_path / "out")
+
+
+def test_max_steps_cuts_every_run_at_an_equal_budget(tmp_path):
+    # 200 failures then 200 successes: cut at 10k steps (episode 200) the run has never succeeded
+    a = _run(tmp_path, "a", "latent_env", 0, [0] * 200 + [1] * 200)
+    full = report([a], tmp_path / "full", window=100, log_every=1000)["runs"][0]
+    cut = report([a], tmp_path / "cut", window=100, log_every=1000, max_steps=10_000)
+    assert full["steps"] == 20_000 and full["S_max"] == 1.0
+    assert cut["runs"][0]["steps"] == 10_000 and cut["runs"][0]["S_max"] == 0.0 and cut["max_steps"] == 10_000
+    assert cut["runs"][0]["R_final"] == 0.0  # the last 100 episodes before the cut
+    with pytest.raises(ValueError, match="max_steps"):
+        report([a], tmp_path / "bad", max_steps=10)

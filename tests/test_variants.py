@@ -56,6 +56,27 @@ def test_latent_code_differs_between_episodes(grammar_dir):
     env.close()
 
 
+def test_latent_env_with_the_e_free_encoder_is_latent_plus_e(grammar_dir):
+    """The z_encoder ablation: z_0 of the latent variant's encoder, then p_t and e as in latent_env."""
+    from adaptgrasp.learning.config import TrainConfig
+
+    latent = make_variant_env("latent", grammar_dir=str(grammar_dir))
+    ablated = make_variant_env("latent_env", grammar_dir=str(grammar_dir), encoder="latent")
+    own = make_variant_env("latent_env", grammar_dir=str(grammar_dir))
+    a, _ = latent.reset(seed=11)
+    b, info = ablated.reset(seed=11)
+    c, _ = own.reset(seed=11)
+    assert b.shape == c.shape and np.array_equal(b[: a.shape[0]], a)
+    assert np.allclose(b[a.shape[0]:], info["e"]) and not np.array_equal(b[:32], c[:32])
+    for env in (latent, ablated, own):
+        env.close()
+    assert TrainConfig(variant="latent_env", z_encoder="latent").encoder_artifact == "latent"
+    assert TrainConfig(variant="latent").encoder_artifact == "latent"
+    assert TrainConfig(variant="state").encoder_artifact is None
+    with pytest.raises(ValueError, match="latent_env variant only"):
+        TrainConfig(variant="latent", z_encoder="latent")
+
+
 def test_visual_variant_holds_the_first_snapshot():
     env = make_variant_env("visual", TaskConfig(proprioception=True))
     trace = _rollout(env, seed=2)

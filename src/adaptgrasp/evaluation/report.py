@@ -65,13 +65,17 @@ def _logged(steps: np.ndarray, values: np.ndarray, every: int, total: float) -> 
     return grid[ok], values[index[ok]]
 
 
-def run_summary(run, window: int = 100, log_every: int = 1000) -> dict:
-    """The summary-table row of one run, plus the traces the figure draws."""
+def run_summary(run, window: int = 100, log_every: int = 1000, max_steps: int | None = None) -> dict:
+    """The summary-table row of one run, plus the traces the figure draws; max_steps: only the logs up to that
+    step (an equal-budget view of longer runs)."""
     run = Path(run)
     config = json.loads((run / "config.json").read_text())
     episodes = _read_episodes(run)
     total = float(config.get("total_steps", episodes["step"][-1] if len(episodes["step"]) else 0))
     total = max(total if len(episodes["step"]) == 0 else min(total, _last_step(run, episodes)), 0)
+    if max_steps is not None:
+        total = min(total, float(max_steps))
+        episodes = {k: v[episodes["step"] <= total] for k, v in episodes.items()}
     ep_steps, rates = rolling_success(episodes["step"], episodes["success"], window)
     steps, success = _logged(ep_steps, rates, log_every, total)
     _, returns = rolling_success(episodes["step"], episodes["return"], window)  # a rolling mean, like ep_rew_mean
@@ -88,7 +92,7 @@ def run_summary(run, window: int = 100, log_every: int = 1000) -> dict:
         "N_0.95_W200k": time_to_threshold(steps, success, 0.95, 200_000),
         "R_final": float(episodes["return"][-window:].mean()) if len(episodes["return"]) else math.nan,
     }
-    losses = _read_scalars(run)
+    losses = {tag: (at[at <= total], values[at <= total]) for tag, (at, values) in _read_scalars(run).items()}
     traces = {"success": (steps, success), "return": (r_steps, ret),
               "actor_loss": losses["train/actor_loss"], "critic_loss": losses["train/critic_loss"]}
     return {"row": row, "traces": traces}
@@ -135,11 +139,14 @@ def _cell(entry: dict, column: str) -> str:
     return text
 
 
-def report(run_dirs, out_dir, window: int = 100, log_every: int = 1000) -> dict:
-    """Write summary.{md,csv,json} and learning_curves.{png,pdf} into out_dir; returns the JSON summary."""
+def report(run_dirs, out_dir, window: int = 100, log_every: int = 1000, max_steps: int | None = None) -> dict:
+    """Write summary.{md,csv,json} and learning_curves.{png,pdf} into out_dir; returns the JSON summary.
+    max_steps: every run's logs cut at that step (compare runs of different lengths at an equal budget)."""
     runs = [Path(r) for r in run_dirs]
     if not runs:
         raise ValueError("report needs at least one run folder")
+    if max_steps is not None and max_steps < log_every:
+        raise ValueError(f"report max_steps must be >= log_every ({log_every}), got {max_steps}")
     for run in runs:
         if not (run / "config.json").exists():
             raise ValueError(f"{run} is not a training run folder (no config.json)")
@@ -147,11 +154,12 @@ def report(run_dirs, out_dir, window: int = 100, log_every: int = 1000) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     per_variant: dict[str, list] = defaultdict(list)
     for run in runs:
-        summary = run_summary(run, window, log_every)
+        summary = run_summary(run, window, log_every, max_steps)
         per_variant[summary["row"]["variant"]].append(summary)
     variants = [v for v in VARIANT_ORDER if v in per_variant]
     table = {v: _aggregate([s["row"] for s in per_variant[v]]) for v in variants}
-    result = {"window_episodes": window, "log_every_steps": log_every, "tau": 0.95, "variants": table,
+    result = {"window_episodes": window, "log_every_steps": log_every, "tau": 0.95, "max_steps": max_steps,
+              "variants": table,
               "runs": [s["row"] for v in variants for s in per_variant[v]]}
     (out / "summary.json").write_text(json.dumps(result, indent=1))
 

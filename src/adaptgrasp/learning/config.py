@@ -69,11 +69,19 @@ class TrainConfig:
     """Discount. The dense reward pays progress every step, so a short effective horizon (~5 steps) learns faster
     than SB3's 0.99 (see SPEC sec. 6)."""
     tau: float = 0.01
+    n_steps: int = 1
+    """n-step returns (SB3's NStepReplayBuffer); 1: SAC's one-step target. Not for the visual variant."""
+    target_entropy: float = -1.0
+    """Entropy target of the automatic tuning, per action dimension (SB3's "auto" is -1); lower lets the policy
+    become more precise late in training (its training episodes are what the success metrics count)."""
     net_arch: tuple[int, ...] = (256, 256)
     demo_episodes: int = 200
     """Scripted-oracle episodes (half with action noise) added to the replay buffer before learning, seen through
     the variant's observation (`adaptgrasp.learning.demos`), ~5k transitions; 0: plain SAC. Every variant gets
     the same episodes."""
+    z_encoder: Literal["own", "latent"] = "own"
+    """Which grammar artifact encodes z_0 for latent_env: 'own' (its fusion model saw e, Eq. obs_latent_env) or
+    'latent' (the e-free one: an ablation that separates e in the observation from e in the encoder)."""
     visual_features: int = 32
     """d_v of the visual variant's CNN."""
     eval_every: int = 20_000
@@ -86,7 +94,19 @@ class TrainConfig:
             raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
         require_ints("train", self, {"seed": 0, "total_steps": 1, "n_envs": 1, "gradient_steps": 1, "batch_size": 1,
                                      "buffer_size": 1, "learning_starts": 0, "demo_episodes": 0, "visual_features": 1,
-                                     "eval_every": 1, "eval_episodes": 1, "checkpoint_every": 1})
+                                     "eval_every": 1, "eval_episodes": 1, "checkpoint_every": 1, "n_steps": 1})
+        if self.z_encoder not in ("own", "latent"):
+            raise ValueError(f"train.z_encoder must be 'own' or 'latent', got {self.z_encoder!r}")
+        if self.z_encoder != "own" and self.variant != "latent_env":
+            raise ValueError(f"train.z_encoder {self.z_encoder!r} is for the latent_env variant only")
+        if self.n_steps > 20:
+            raise ValueError(f"train.n_steps must lie in [1, 20], got {self.n_steps}")
+        if self.n_steps > 1 and self.variant == "visual":
+            raise ValueError("train.n_steps must be 1 for the visual variant (its snapshot replay buffer has "
+                             "one-step targets only)")
+        if not (-50 <= self.target_entropy <= 10):
+            raise ValueError(f"train.target_entropy (per action dimension) must lie in [-50, 10], "
+                             f"got {self.target_entropy}")
         if self.n_envs > 64:
             raise ValueError(f"train.n_envs must lie in [1, 64], got {self.n_envs}")
         if not (0 < self.learning_rate <= 1):
@@ -95,6 +115,13 @@ class TrainConfig:
             raise ValueError(f"train.gamma must lie in (0, 1) and train.tau in (0, 1], got {self.gamma}, {self.tau}")
         if not self.net_arch or any(w < 1 for w in self.net_arch):
             raise ValueError(f"train.net_arch must be positive layer widths, got {self.net_arch!r}")
+
+    @property
+    def encoder_artifact(self) -> str | None:
+        """The grammar artifact z_0 comes from (None: the variant has no z_0)."""
+        if self.variant not in ("latent", "latent_env"):
+            return None
+        return self.variant if self.z_encoder == "own" else self.z_encoder
 
     def to_dict(self) -> dict:
         return json.loads(json.dumps(dataclasses.asdict(self)))

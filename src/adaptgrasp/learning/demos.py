@@ -47,18 +47,36 @@ def _stack(items):
     return np.stack(items)
 
 
+def _columns(transitions: list[dict], n: int) -> list[list[dict]]:
+    """Whole episodes dealt to n columns (each to the shortest so far), so every column is a chain of complete
+    episodes, as an environment's column is: n-step returns read consecutive rows of one column. Shorter columns are
+    padded by repeating their last transition, which ends an episode and so stands alone."""
+    columns: list[list[dict]] = [[] for _ in range(n)]
+    episode: list[dict] = []
+    for t in transitions:
+        episode.append(t)
+        if t["terminated"] or t["truncated"]:
+            min(columns, key=len).extend(episode)
+            episode = []
+    if episode:
+        raise ValueError("transitions must end with a finished episode (terminated or truncated)")
+    rows = max(len(c) for c in columns)
+    return [c + [c[-1]] * (rows - len(c)) if c else [] for c in columns]
+
+
 def add_to_buffer(buffer, transitions: list[dict]) -> int:
-    """Add transitions in rows of buffer.n_envs (the last row is filled up by repeating transitions); returns the
-    number of rows written. Episode boundaries and time-limit truncations are kept (SB3's timeout handling)."""
+    """Add whole episodes, one column of the buffer each (see _columns); returns the number of rows written.
+    Episode boundaries and time-limit truncations are kept (SB3's timeout handling)."""
+    if not transitions:
+        return 0
     n = buffer.n_envs
-    rows = 0
-    for start in range(0, len(transitions), n):
-        chunk = transitions[start:start + n]
-        while len(chunk) < n:  # the last, partial row
-            chunk = chunk + chunk[: n - len(chunk)]
-        buffer.add(_stack([t["obs"] for t in chunk]), _stack([t["next_obs"] for t in chunk]),
-                   np.stack([t["action"] for t in chunk]), np.array([t["reward"] for t in chunk], np.float32),
-                   np.array([t["terminated"] or t["truncated"] for t in chunk]),
-                   [{"TimeLimit.truncated": t["truncated"]} for t in chunk])
-        rows += 1
-    return rows
+    columns = _columns(transitions, n)
+    if any(not c for c in columns):  # fewer episodes than columns: repeat whole columns
+        full = [c for c in columns if c]
+        columns = [c if c else full[i % len(full)] for i, c in enumerate(columns)]
+    for row in zip(*columns):
+        buffer.add(_stack([t["obs"] for t in row]), _stack([t["next_obs"] for t in row]),
+                   np.stack([t["action"] for t in row]), np.array([t["reward"] for t in row], np.float32),
+                   np.array([t["terminated"] or t["truncated"] for t in row]),
+                   [{"TimeLimit.truncated": t["truncated"]} for t in row])
+    return len(columns[0])

@@ -37,7 +37,8 @@ EVAL_SEED = 1_000_000
 
 def _env_kwargs(config: TrainConfig) -> dict:
     grammar = None if config.variant in ("state", "visual") else str(Path(config.grammar).resolve())
-    return {"variant": config.variant, "task": config.task.task_config(), "grammar_dir": grammar}
+    return {"variant": config.variant, "task": config.task.task_config(), "grammar_dir": grammar,
+            "encoder": config.encoder_artifact}
 
 
 def make_vec_env(config: TrainConfig, seed: int, n_envs: int | None = None, subprocess: bool = True):
@@ -60,7 +61,8 @@ def build_model(config: TrainConfig, env):
     """The SAC learner of `config` (its logger is set by the caller)."""
     from stable_baselines3 import SAC
 
-    policy_kwargs: dict = {"net_arch": list(config.net_arch)}
+    # fused Adam: the same update, ~10 % less time per SAC step on 2 cores (measured against the default)
+    policy_kwargs: dict = {"net_arch": list(config.net_arch), "optimizer_kwargs": {"fused": True}}
     extra: dict = {}
     if config.variant == "visual":
         from adaptgrasp.learning.visual import SnapshotCNN, SnapshotReplayBuffer
@@ -71,7 +73,8 @@ def build_model(config: TrainConfig, env):
     return SAC("MultiInputPolicy" if config.variant == "visual" else "MlpPolicy", env,
                learning_rate=config.learning_rate, buffer_size=config.buffer_size,
                learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
-               gamma=config.gamma, train_freq=1, gradient_steps=config.gradient_steps, ent_coef="auto",
+               gamma=config.gamma, n_steps=config.n_steps, train_freq=1, gradient_steps=config.gradient_steps,
+               ent_coef="auto", target_entropy=config.target_entropy * float(np.prod(env.action_space.shape)),
                policy_kwargs=policy_kwargs, seed=config.seed, device="cpu",
                verbose=0, **extra)
 
@@ -223,7 +226,8 @@ class _Monitor(BaseCallback):
             self.bar.close()
 
 
-def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, progress: bool = True) -> dict:
+def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, progress: bool = True,
+          threads: int = 2) -> dict:
     """Train (or resume) one run into `out_dir`; returns a summary with the final evaluation."""
     import torch
 
@@ -232,7 +236,8 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
     if config_path.exists():
         if not resume:
             raise ValueError(f"{out} already holds a run; pass --resume to continue it, or choose another --out")
-        saved = json.loads(config_path.read_text())
+        # through TrainConfig: a run saved before a setting existed ran with that setting's default
+        saved = TrainConfig.from_dict(json.loads(config_path.read_text())).to_dict()
         mismatch = sorted(k for k in set(saved) | set(config.to_dict())
                           if k != "total_steps" and saved.get(k) != config.to_dict().get(k))
         if mismatch:
@@ -243,10 +248,12 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
     if config.variant in ("latent", "latent_env"):
         from adaptgrasp.learning.variants import grammar_artifact
 
-        grammar_artifact(config.grammar, config.variant)  # a clear error now, not in a worker process
+        grammar_artifact(config.grammar, config.encoder_artifact)  # a clear error now, not in a worker process
+    if not 1 <= threads <= 64:
+        raise ValueError(f"threads must lie in [1, 64], got {threads}")
     out.mkdir(parents=True, exist_ok=True)
     config_path.write_text(json.dumps(config.to_dict(), indent=1))
-    torch.set_num_threads(2)
+    torch.set_num_threads(threads)
 
     checkpoint = latest_checkpoint(out) if resume else None
     episodes_done = 0
@@ -309,10 +316,8 @@ def _seed_replay(model, config: TrainConfig, progress: bool) -> None:
 
 def restore(checkpoint, env=None):
     """The SAC model of a checkpoint folder with its replay buffer, step count and entropy coefficient."""
-    from stable_baselines3 import SAC
-
     checkpoint = Path(checkpoint)
-    model = SAC.load(checkpoint / "model.zip", env=env, device="cpu")
+    model = _load(checkpoint / "model.zip", env=env)
     model.load_replay_buffer(checkpoint / "replay.pkl")
     return model
 
@@ -335,8 +340,6 @@ def _flat(d: dict, prefix: str = "") -> dict:
 
 def load_policy(run_dir):
     """The trained (or latest checkpointed) SAC model of a run folder, without environments."""
-    from stable_baselines3 import SAC
-
     run = Path(run_dir)
     path = run / "final" / "model.zip"
     if not path.exists():
@@ -344,5 +347,17 @@ def load_policy(run_dir):
         if checkpoint is None:
             raise ValueError(f"{run} holds neither final/model.zip nor a checkpoint")
         path = checkpoint / "model.zip"
-    return SAC.load(path, device="cpu")
+    return _load(path)
+
+
+def _load(path, env=None):
+    """SAC.load; an n-step run's saved buffer class makes SB3 warn that n_steps "is ignored", but the class it saved
+    is the NStepReplayBuffer itself, with its n_steps and gamma."""
+    import warnings
+
+    from stable_baselines3 import SAC
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored")
+        return SAC.load(path, env=env, device="cpu")
 

@@ -196,9 +196,10 @@ def variant_task_config(variant: str, config: TaskConfig | None = None) -> TaskC
 
 
 def make_variant_env(variant: str, task: TaskConfig | None = None, grammar_dir: str | None = None,
-                     image_size: int = IMAGE_SIZE, inner=None) -> gym.Env:
+                     image_size: int = IMAGE_SIZE, inner=None, encoder: str | None = None) -> gym.Env:
     """One GraspLift environment seen through `variant` (importable and picklable, for worker processes).
-    inner: an optional wrapper applied to the task before the variant's (e.g. evaluation's context shift)."""
+    inner: an optional wrapper applied to the task before the variant's (e.g. evaluation's context shift);
+    encoder: the grammar artifact z_0 comes from (default: the variant's own; see TrainConfig.z_encoder)."""
     env = GraspLiftEnv(variant_task_config(variant, task))
     if inner is not None:
         env = inner(env)
@@ -208,4 +209,5 @@ def make_variant_env(variant: str, task: TaskConfig | None = None, grammar_dir: 
         return VisualObservation(env, image_size)
     if grammar_dir is None:
         raise ValueError(f"variant {variant!r} needs grammar_dir (a finished `adaptgrasp grammar fit` folder)")
-    return LatentObservation(env, _encoder(grammar_artifact(grammar_dir, variant)), with_env=variant == "latent_env")
+    artifact = grammar_artifact(grammar_dir, encoder or variant)
+    return LatentObservation(env, _encoder(artifact), with_env=variant == "latent_env")

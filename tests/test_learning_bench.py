@@ -1,0 +1,25 @@
+"""`adaptgrasp bench sac`: the update-cost benchmark measures every setting it names and refuses bad input."""
+
+import json
+
+import pytest
+
+from adaptgrasp.learning.bench import sac_updates
+
+
+def test_sac_update_benchmark_measures_each_setting():
+    result = sac_updates(repeats=1, updates=2)
+    assert set(result["ms_per_update"]) == {"adam_threads2", "fused_adam_threads2", "fused_adam_threads1"}
+    assert all(ms > 0 for ms in result["ms_per_update"].values())
+    assert result["obs_dim"] == 45 and result["batch_size"] == 256
+    with pytest.raises(ValueError, match="repeats"):
+        sac_updates(repeats=0)
+
+
+def test_bench_sac_command_writes_its_json(tmp_path, capsys):
+    from adaptgrasp.cli import main
+
+    out = tmp_path / "sac.json"
+    assert main(["bench", "sac", "--repeats", "1", "--json", "--out", str(out)]) == 0
+    saved = json.loads(out.read_text())
+    assert saved["command"].startswith("adaptgrasp bench sac") and len(saved["ms_per_update"]) == 3
