@@ -9,6 +9,7 @@ from adaptgrasp.evaluation.evaluate import (
     ContextShift,
     EvalSpec,
     evaluate_run,
+    parse_physics,
     read_records,
     run_episodes,
     summarize,
@@ -35,7 +36,8 @@ class Seeded:
 
 def _env(spec: EvalSpec, base: TaskConfig = TaskConfig()):
     task = base.replace(**spec.task_overrides(base))
-    return make_variant_env("state", task, inner=lambda e: ContextShift(e, spec.e_noise, spec.e_mode, spec.seed))
+    return make_variant_env("state", task, inner=lambda e: ContextShift(e, spec.e_noise, spec.e_mode, spec.seed,
+                                                                        parse_physics(spec.e_claim)[0]))
 
 
 @pytest.mark.parametrize("field, value, match", [
@@ -49,6 +51,7 @@ def _env(spec: EvalSpec, base: TaskConfig = TaskConfig()):
     ("physics", ("mu_obj=0.9:0.1",), "low"),
     ("sweep", ("mu_obj=0.2", "mass_scale=1", "gravity_z=-9"), "at most two"),
     ("fovy", 200.0, "fovy"),
+    ("e_claim", ("mu_obj=0.2:0.4",), "e_claim"),
 ])
 def test_bad_spec_names_the_field(field, value, match):
     with pytest.raises(ValueError, match=match):
@@ -105,6 +108,20 @@ def test_stale_and_zero_context():
     assert records[1]["e_observed"] == records[0]["e"] and records[2]["e_observed"] == records[1]["e"]
     zero = EvalSpec(episodes=1, e_mode="zero")
     assert run_episodes(AlwaysOpen(), _env(zero), zero)[0]["e_observed"] == [0.0] * 8
+
+
+def test_claimed_context_replaces_only_the_claimed_entries():
+    claim = EvalSpec(episodes=2, e_claim=("mu_obj=1.2", "mass_scale=0.6"))
+    records = run_episodes(AlwaysOpen(), _env(claim), claim)
+    mu, mass = PARAM_NAMES.index("mu_obj"), PARAM_NAMES.index("mass_scale")
+    for r in records:
+        assert r["e_observed"][mu] == pytest.approx(1.0, abs=1e-5)  # 1.2 is the top of the training range
+        assert r["e_observed"][mass] == pytest.approx(-1.0, abs=1e-5)  # 0.6 is the bottom
+        others = [i for i in range(len(PARAM_NAMES)) if i not in (mu, mass)]
+        assert [r["e_observed"][i] for i in others] == [r["e"][i] for i in others]
+    assert records[0]["e"] != records[0]["e_observed"]
+    with pytest.raises(ValueError, match="e_mode"):
+        EvalSpec(e_mode="zero", e_claim=("mu_obj=1.0",))
 
 
 def test_evaluate_run_writes_records_and_never_overwrites(tmp_path):

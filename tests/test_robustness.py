@@ -5,7 +5,13 @@ import json
 import numpy as np
 import pytest
 
-from adaptgrasp.evaluation.robustness import failure_modes, paired_difference, robustness, seeded_success
+from adaptgrasp.evaluation.robustness import (
+    compare,
+    failure_modes,
+    paired_difference,
+    robustness,
+    seeded_success,
+)
 from adaptgrasp.metrics import bootstrap_ci
 from adaptgrasp.sim.physics import NOMINAL
 
@@ -95,3 +101,21 @@ def test_report_command_gains_the_robustness_section(tmp_path, capsys):
     assert (out / "summary.md").exists() and (out / "robustness" / "robustness.html").exists()
     assert main(["report", str(run), "--out", str(out), "--evals", str(tmp_path)]) == 2
     assert "not an `adaptgrasp eval` folder" in capsys.readouterr().err
+
+
+def test_compare_two_shifts_of_the_same_episodes(tmp_path):
+    """One policy, true e against a wrong e: episodes that slow down show as a positive length difference."""
+    told = [{**_record(0, i, i % 5 != 0, "slip"), "length": 30} for i in range(20)]
+    true = [{**_record(0, i, True, None), "length": 20} for i in range(20)]
+    _write_eval(tmp_path / "told", "latent_env", 0, told, [{}])
+    _write_eval(tmp_path / "true", "latent_env", 0, true, [{}])
+    result = compare([tmp_path / "told"], [tmp_path / "true"])
+    assert result["length"]["difference"] == pytest.approx(10.0) and result["length"]["ci95"] == [10.0, 10.0]
+    assert result["success"]["difference"] == pytest.approx(-0.2) and result["success"]["ci95"][1] < 0
+    assert result["success"]["pairs"] == 20
+    with pytest.raises(ValueError, match="metric"):
+        paired_difference([], [], "speed")
+    from adaptgrasp.cli import main
+
+    assert main(["compare", str(tmp_path / "told"), "--b", str(tmp_path / "true")]) == 0
+    assert main(["compare", str(tmp_path / "nothing"), "--b", str(tmp_path / "true")]) == 2

@@ -5,7 +5,8 @@ Shift axes (all in `EvalSpec`, each validated before any episode runs):
 - grippers: training or held-out morphologies;
 - physics: fixed values or sampling ranges per parameter, inside or beyond the training ranges, and sweeps of one
   parameter or a grid of two (every cell gets the same episode seeds, so cells differ only by the swept values);
-- context e as the policy sees it: Gaussian noise (normalized units), the previous episode's e ("stale"), or zeros;
+- context e as the policy sees it: Gaussian noise (normalized units), the previous episode's e ("stale"), zeros, or
+  the e of other physics values ("claim": a wrong context, the direct test of whether a policy reads e);
 - sensor: camera position / look-at jitter, field of view, image noise, resolution;
 - clutter: k distractor objects.
 
@@ -108,6 +109,9 @@ class EvalSpec:
     """Std of Gaussian noise on the e the policy sees (normalized units; clipped to [-1, 1])."""
     e_mode: str = "true"
     """'true', 'stale' (the previous episode's e: a context estimate that did not update) or 'zero'."""
+    e_claim: tuple[str, ...] = ()
+    """'name=value': the policy sees the e of the true physics with these values put in, e.g. mu_obj=1.2
+    mass_scale=0.6 tells it "grippy and light" whatever the episode is (needs e_mode 'true')."""
     camera_jitter: float = 0.0
     """Std (m) of the camera position and look-at offsets per episode."""
     fovy: float | None = None
@@ -138,6 +142,11 @@ class EvalSpec:
                 raise ValueError(f"eval.{name} must be a finite number >= 0, got {value}")
         if self.fovy is not None and not 5 <= self.fovy <= 150:
             raise ValueError(f"eval.fovy must lie in [5, 150] degrees, got {self.fovy}")
+        claim_fixed, claim_ranges = parse_physics(self.e_claim)
+        if claim_ranges:
+            raise ValueError(f"eval.e_claim takes fixed values (name=value), got ranges for {sorted(claim_ranges)}")
+        if claim_fixed and self.e_mode != "true":
+            raise ValueError(f"eval.e_claim needs e_mode 'true', got {self.e_mode!r}")
         fixed, ranges = parse_physics(self.physics)
         swept = [name for name, _ in parse_sweeps(self.sweep)]
         clash = sorted(set(swept) & (set(fixed) | set(ranges)))
@@ -186,9 +195,9 @@ class ContextShift(gym.Wrapper):
     """Changes the e the policy sees (observation and the reset info the encoder reads); the true e stays in
     info["e_true"]."""
 
-    def __init__(self, env, noise: float, mode: str, seed: int):
+    def __init__(self, env, noise: float, mode: str, seed: int, claim: dict[str, float] | None = None):
         super().__init__(env)
-        self.noise, self.mode = noise, mode
+        self.noise, self.mode, self.claim = noise, mode, dict(claim or {})
         self.rng = np.random.default_rng(seed)
         self._previous = None
         self._seen = None
@@ -198,6 +207,11 @@ class ContextShift(gym.Wrapper):
             seen = np.zeros_like(e)
         elif self.mode == "stale":
             seen = self._previous if self._previous is not None else e
+        elif self.claim:
+            from adaptgrasp.sim.physics import normalize
+
+            base = self.env.unwrapped
+            seen, _ = normalize(base.params.replace(**self.claim), base.config.normalization_ranges)
         else:
             seen = e
         if self.noise > 0:
@@ -279,6 +293,7 @@ def summarize(records: list[dict], spec: EvalSpec) -> dict:
         low, high = bootstrap_ci(success)
         cells.append({"physics": forced, "episodes": len(rows), "success_rate": float(np.mean(success)),
                       "success_ci95": [low, high], "mean_return": float(np.mean([r["return"] for r in rows])),
+                      "mean_length": float(np.mean([r["length"] for r in rows])),
                       "outcome_rates": {k: v / len(rows) for k, v in sorted(failures.items())},
                       "e_saturated_fraction": float(np.mean([bool(r["e_saturated"]) for r in rows]))})
     saturated = sorted({name for r in records for name in r["e_saturated"]})
@@ -314,8 +329,9 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
 
     torch.set_num_threads(1)  # one observation at a time: more threads only contend with parallel evaluations
     policy = load_policy(run)
-    env = make_variant_env(config.variant, task_config, grammar,
-                           inner=lambda e: ContextShift(e, spec.e_noise, spec.e_mode, spec.seed))
+    env = make_variant_env(config.variant, task_config, grammar, encoder=config.encoder_artifact,
+                           inner=lambda e: ContextShift(e, spec.e_noise, spec.e_mode, spec.seed,
+                                                        parse_physics(spec.e_claim)[0]))
     try:
         records = run_episodes(policy, env, spec, progress)
     finally:

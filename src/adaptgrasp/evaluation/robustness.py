@@ -87,13 +87,20 @@ def seeded_success(evals: list[dict], cell: int) -> dict:
             "episodes": int(sum(len(s) for s in per_seed))}
 
 
-def paired_difference(evals_a: list[dict], evals_b: list[dict]) -> dict:
-    """Success(A) - success(B) over episodes matched by (cell, episode seed), each side averaged over its seeds."""
+PAIRED_METRICS = ("success", "return", "length")
+
+
+def paired_difference(evals_a: list[dict], evals_b: list[dict], metric: str = "success") -> dict:
+    """metric(A) - metric(B) over episodes matched by (cell, episode seed), each side averaged over its seeds.
+    A and B are two variants under one shift, or one policy under two shifts of the same episodes (true vs wrong e)."""
+    if metric not in PAIRED_METRICS:
+        raise ValueError(f"metric must be one of {list(PAIRED_METRICS)}, got {metric!r}")
+
     def by_episode(evals):
         table = defaultdict(list)
         for e in evals:
             for r in e["records"]:
-                table[(r["cell"], r["seed"])].append(float(r["success"]))
+                table[(r["cell"], r["seed"])].append(float(r[metric]))
         return {k: float(np.mean(v)) for k, v in table.items()}
 
     a, b = by_episode(evals_a), by_episode(evals_b)
@@ -102,8 +109,15 @@ def paired_difference(evals_a: list[dict], evals_b: list[dict]) -> dict:
         raise ValueError("the two evaluations share no (cell, episode seed): evaluate both with the same spec")
     diffs = [a[k] - b[k] for k in keys]
     low, high = bootstrap_ci(diffs)
-    return {"difference": float(np.mean(diffs)), "ci95": [low, high], "pairs": len(keys),
-            "a_success": float(np.mean([a[k] for k in keys])), "b_success": float(np.mean([b[k] for k in keys]))}
+    return {"metric": metric, "difference": float(np.mean(diffs)), "ci95": [low, high], "pairs": len(keys),
+            f"a_{metric}": float(np.mean([a[k] for k in keys])), f"b_{metric}": float(np.mean([b[k] for k in keys]))}
+
+
+def compare(a_dirs, b_dirs, metrics=PAIRED_METRICS) -> dict:
+    """Paired differences A - B of `adaptgrasp eval` folders (several per side: seeds), one entry per metric."""
+    evals_a, evals_b = [load_eval(d) for d in a_dirs], [load_eval(d) for d in b_dirs]
+    return {"a": [str(d) for d in a_dirs], "b": [str(d) for d in b_dirs],
+            **{m: paired_difference(evals_a, evals_b, m) for m in metrics}}
 
 
 def _failure_figure(per_variant: dict[str, list[dict]], out: Path) -> str:
