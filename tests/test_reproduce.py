@@ -33,3 +33,15 @@ def test_reproduce_smoke_end_to_end(tmp_path, capsys):
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("model.zip")}
     assert main(["reproduce", "--preset", "smoke", "--out", str(out)]) == 0  # finished runs are not retrained
     assert {p: p.stat().st_mtime_ns for p in out.rglob("model.zip")} == stamps
+
+
+def test_parallel_training_reports_a_failed_run_with_its_log(tmp_path):
+    from adaptgrasp.learning.config import TrainConfig
+    from adaptgrasp.reproduce import _train_parallel, reproduce
+
+    with pytest.raises(ValueError, match="parallel must lie in"):
+        reproduce("smoke", tmp_path / "x", parallel=0)
+    broken = TrainConfig(variant="latent", total_steps=100, grammar=str(tmp_path / "no_grammar"))
+    with pytest.raises(RuntimeError, match="latent_seed0.log"):
+        _train_parallel([(tmp_path / "runs" / "latent_seed0", broken)], parallel=2, progress=False)
+    assert "grammar fit" in (tmp_path / "runs" / "latent_seed0.log").read_text()  # the child's error is kept

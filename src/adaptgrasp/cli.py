@@ -126,9 +126,10 @@ class BenchObservability:
 @dataclass
 class Bench:
     """Benchmarks: `adaptgrasp bench env` (the task's throughput and latency), `adaptgrasp bench grammar`,
-    `adaptgrasp bench observability` (behaviour cloning of the oracle per observation)."""
+    `adaptgrasp bench observability` (behaviour cloning of the oracle per observation), `adaptgrasp bench sac`
+    (ms per SAC update: default vs fused Adam, 2 vs 1 torch threads)."""
 
-    what: tyro.conf.Positional[Literal["env", "grammar", "observability"]]
+    what: tyro.conf.Positional[Literal["env", "grammar", "observability", "sac"]]
     """Which benchmark."""
     options: tyro.conf.OmitArgPrefixes[BenchEnv] = field(default_factory=BenchEnv)
     grammar: tyro.conf.OmitArgPrefixes[BenchGrammar] = field(default_factory=BenchGrammar)
@@ -170,6 +171,8 @@ class Train:
     config: tyro.conf.OmitArgPrefixes[TrainConfig] = field(default_factory=TrainConfig)
     resume: bool = False
     """Continue the run in --out from its latest checkpoint (same options required)."""
+    threads: int = 2
+    """Torch threads of the learner: 2 uses both cores of a 2-core machine; 1 when two runs share them."""
 
 
 @dataclass
@@ -193,6 +196,18 @@ class Robustness:
     evals: tyro.conf.Positional[list[str]]
     """`adaptgrasp eval` result folders."""
     out: str = "outputs/robustness"
+
+
+@dataclass
+class Compare:
+    """Paired differences A - B over the episodes two evaluations share (same cells and episode seeds): two variants
+    under one shift, or one policy under two shifts, e.g. the true e against a wrong one (`eval --e-claim`).
+    Success, return and length, each with a bootstrap 95 % interval; JSON on stdout."""
+
+    a: tyro.conf.Positional[list[str]]
+    """`adaptgrasp eval` folders of side A (several: seeds, averaged per episode)."""
+    b: list[str] = field(default_factory=list)
+    """`adaptgrasp eval` folders of side B."""
 
 
 @dataclass
@@ -222,6 +237,8 @@ class Report:
     """Steps between logged points of the success trace (what N_tau and N_first are computed on)."""
     evals: list[str] = field(default_factory=list)
     """`adaptgrasp eval` folders: adds the robustness section (robustness.html and figures in OUT/robustness)."""
+    max_steps: int | None = None
+    """Cut every run's logs at this step: runs of different lengths compared at an equal budget."""
 
 
 @dataclass
@@ -237,6 +254,9 @@ class Reproduce:
     """Only these variants (default: the preset's)."""
     seeds: tuple[int, ...] = ()
     """Only these seeds (default: the preset's)."""
+    parallel: int = 2
+    """Training runs at a time, one torch thread each (1: one after another with 2 threads); each writes
+    runs/<name>.log."""
 
 
 Command = Union[
@@ -248,6 +268,7 @@ Command = Union[
     Annotated[Train, tyro.conf.subcommand("train")],
     Annotated[Eval, tyro.conf.subcommand("eval")],
     Annotated[Robustness, tyro.conf.subcommand("robustness")],
+    Annotated[Compare, tyro.conf.subcommand("compare")],
     Annotated[Study, tyro.conf.subcommand("study")],
     Annotated[Report, tyro.conf.subcommand("report")],
     Annotated[Reproduce, tyro.conf.subcommand("reproduce")],
@@ -336,6 +357,10 @@ def _bench(cmd: Bench) -> int:
 
         o = cmd.observability
         result = learning_bench.run(cmd.grammar.fit, o.oracle_episodes, o.rollouts, seed=what.seed)
+    elif cmd.what == "sac":
+        from adaptgrasp.learning import bench as learning_bench
+
+        result = learning_bench.sac_updates(repeats=what.repeats, seed=what.seed)
     else:
         result = bench.run(what.steps, what.resets, what.repeats, what.seed, progress=not what.json)
     result["command"] = _COMMAND_LINE
@@ -373,7 +398,7 @@ def _grammar(cmd: Grammar) -> int:
 def _train(cmd: Train) -> int:
     from adaptgrasp.learning.train import train
 
-    summary = train(cmd.out, cmd.config, resume=cmd.resume)
+    summary = train(cmd.out, cmd.config, resume=cmd.resume, threads=cmd.threads)
     e = summary["final_eval"]
     print(f"{summary['variant']} seed {summary['seed']}: {summary['steps']} steps; final evaluation over "
           f"{e['episodes']} held-out seeds: success {e['success_once']:.3f}, mean reward {e['mean_reward']:.2f}")
@@ -406,6 +431,15 @@ def _robustness(cmd: Robustness) -> int:
     return 0
 
 
+def _compare(cmd: Compare) -> int:
+    from adaptgrasp.evaluation.robustness import compare
+
+    if not cmd.b:
+        raise ValueError("compare needs --b EVAL... (the evaluations to subtract)")
+    print(json.dumps(compare(cmd.a, cmd.b), indent=1))
+    return 0
+
+
 def _study(cmd: Study) -> int:
     from adaptgrasp.study import run_study
 
@@ -426,7 +460,7 @@ def _report(cmd: Report) -> int:
 
         for folder in cmd.evals:
             load_eval(folder)
-    report(cmd.runs, cmd.out, cmd.window, cmd.log_every)
+    report(cmd.runs, cmd.out, cmd.window, cmd.log_every, cmd.max_steps)
     print(Path(cmd.out, "summary.md").read_text())
     print(f"wrote {cmd.out}/summary.{{md,csv,json}} and {cmd.out}/learning_curves.{{png,pdf}}")
     if cmd.evals:
@@ -440,7 +474,8 @@ def _report(cmd: Report) -> int:
 def _reproduce(cmd: Reproduce) -> int:
     from adaptgrasp.reproduce import reproduce
 
-    result = reproduce(cmd.preset, cmd.out, variants=cmd.variants or None, seeds=cmd.seeds or None)
+    result = reproduce(cmd.preset, cmd.out, variants=cmd.variants or None, seeds=cmd.seeds or None,
+                       parallel=cmd.parallel)
     print(result["summary_md"])
     print(f"report in {result['report']}")
     return 0
@@ -466,7 +501,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     _COMMAND_LINE = " ".join(["adaptgrasp", *argv])
     handlers = {Demo: _demo, Scripted: _scripted, Data: _data, Bench: _bench, Grammar: _grammar, Train: _train,
-                Eval: _eval, Robustness: _robustness, Study: _study,
+                Eval: _eval, Robustness: _robustness, Compare: _compare, Study: _study,
                 Report: _report, Reproduce: _reproduce}
     try:  # configuration dataclasses validate themselves while tyro builds them; tyro prints those errors, exits 2
         cmd = tyro.cli(Command, args=argv, prog="adaptgrasp", description=__doc__,

@@ -44,12 +44,12 @@ PRESETS = {
     ),
     "default": Preset(
         variants=("latent_env", "latent"), seeds=(0, 1, 2),
-        steps={"latent_env": 90_000, "latent": 90_000, "visual": 90_000, "state": 90_000},
+        steps={"latent_env": 100_000, "latent": 100_000, "visual": 100_000, "state": 100_000},
         train={}, grammar=None,
-        description="latent_env and latent x 3 seeds at 90k steps each (~24 min a run at ~65 steps/s, ~2.4 h, plus "
-                    "~26 min for the grammar fit when it is missing: ~2.9 h here, estimated); "
-                    "visual only on request (--variants visual): its CNN makes an update ~27x dearer (656 ms), "
-                    "~8 h for 90k steps on this CPU (estimated)",
+        description="latent_env and latent x 3 seeds at 100k steps each, two runs side by side (~30 min a pair at "
+                    "~55 steps/s each, ~1.5 h for the six, plus ~26 min for the grammar fit when it is missing: "
+                    "~2 h here); visual only on request (--variants visual): its CNN makes an update ~27x dearer "
+                    "(656 ms), ~9 h for 100k steps on this CPU (estimated)",
     ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
@@ -99,11 +99,88 @@ def _finished(run: Path, config: TrainConfig) -> bool:
     return summary.exists() and json.loads(summary.read_text()).get("steps", 0) >= config.total_steps
 
 
-def reproduce(preset: str = "default", out=None, variants=None, seeds=None, progress: bool = True) -> dict:
+def _train_job(run: str, config: dict, threads: int, log: str) -> None:
+    """One training run in its own process, its output in `log` (the parent shows the overall progress)."""
+    import contextlib
+    import traceback
+
+    from adaptgrasp.learning.train import train
+
+    config_obj = TrainConfig.from_dict(config)
+    with open(log, "a") as stream, contextlib.redirect_stdout(stream), contextlib.redirect_stderr(stream):
+        try:
+            train(run, config_obj, resume=(Path(run) / "config.json").exists(), progress=True, threads=threads)
+        except BaseException:
+            traceback.print_exc(file=stream)  # into the log, not the terminal the parent's progress bar owns
+            raise SystemExit(1) from None
+
+
+def _steps_done(run: Path) -> int:
+    """The step of the last logged episode (read from the end of episodes.csv, which may be being appended to)."""
+    path = run / "episodes.csv"
+    try:
+        with open(path, "rb") as f:
+            f.seek(max(0, path.stat().st_size - 4096))
+            lines = f.read().decode(errors="replace").splitlines()
+    except OSError:
+        return 0
+    for line in reversed(lines[1:] if len(lines) > 1 else []):
+        first = line.split(",", 1)[0]
+        if first.isdigit():
+            return int(first)
+    return 0
+
+
+def _train_parallel(jobs: list[tuple[Path, TrainConfig]], parallel: int, progress: bool) -> None:
+    """Train `parallel` runs at a time, each a spawned process with one torch thread per run sharing the cores
+    (on 2 cores, two 1-thread learners side by side make ~1.65x the steps/s of one 2-thread learner)."""
+    import multiprocessing as mp
+    import time
+
+    from tqdm import tqdm
+
+    context = mp.get_context("spawn")
+    threads = max(1, 2 // parallel)
+    pending, running = list(jobs), []
+    bar = tqdm(total=sum(c.total_steps for _, c in jobs), disable=not progress, desc="training", unit="step")
+    done_steps = 0
+    try:
+        while pending or running:
+            while pending and len(running) < parallel:
+                run, config = pending.pop(0)
+                run.parent.mkdir(parents=True, exist_ok=True)
+                log = run.parent / f"{run.name}.log"
+                process = context.Process(target=_train_job, args=(str(run), config.to_dict(), threads, str(log)))
+                process.start()
+                running.append((run, config, process, log))
+            time.sleep(2.0)
+            for job in list(running):
+                run, config, process, log = job
+                if process.exitcode is None:
+                    continue
+                running.remove(job)
+                if process.exitcode != 0:
+                    raise RuntimeError(f"training {run} failed (exit code {process.exitcode}); see {log}")
+                done_steps += config.total_steps
+            bar.n = done_steps + sum(min(_steps_done(r), c.total_steps) for r, c, _, _ in running)
+            bar.set_postfix(running=", ".join(r.name for r, _, _, _ in running), refresh=False)
+            bar.refresh()
+    finally:
+        for _, _, process, _ in running:  # an error or Ctrl-C: stop the others; their checkpoints resume
+            process.terminate()
+            process.join()
+        bar.close()
+
+
+def reproduce(preset: str = "default", out=None, variants=None, seeds=None, progress: bool = True,
+              parallel: int = 2) -> dict:
+    """Run a preset end to end; `parallel` training runs at a time (1: one after another, 2 torch threads)."""
     from adaptgrasp.evaluation.report import report
     from adaptgrasp.grammar.train import fit
     from adaptgrasp.learning.train import train
 
+    if not 1 <= parallel <= 8:
+        raise ValueError(f"parallel must lie in [1, 8], got {parallel}")
     work = plan(preset, out, variants, seeds)
     root: Path = work["root"]
     root.mkdir(parents=True, exist_ok=True)
@@ -113,10 +190,12 @@ def reproduce(preset: str = "default", out=None, variants=None, seeds=None, prog
     if any(c.variant in ("latent", "latent_env") for _, c in work["runs"]):
         if not all((work["grammar"] / "artifacts" / v / "hash.txt").exists() for v in ("latent", "latent_env")):
             fit(work["grammar"], work["fit"], progress=progress)
-    for run, config in work["runs"]:
-        if _finished(run, config):
-            continue
-        train(run, config, resume=(run / "config.json").exists(), progress=progress)
+    todo = [(run, config) for run, config in work["runs"] if not _finished(run, config)]
+    if parallel == 1:
+        for run, config in todo:
+            train(run, config, resume=(run / "config.json").exists(), progress=progress)
+    else:
+        _train_parallel(todo, parallel, progress)
     report_dir = root / "report"
     report([r for r, _ in work["runs"]], report_dir)
     return {"report": str(report_dir), "summary_md": (report_dir / "summary.md").read_text()}

@@ -15,7 +15,8 @@
     objects = "held_out_seeds"            # any EvalSpec field
     episodes = 100
 
-Local Ray by default (one machine; a training job takes `train_cpus` cores, an evaluation `eval_cpus`), or a Ray
+Local Ray by default (one machine; a training job takes `train_cpus` cores and as many torch threads, an evaluation
+`eval_cpus`; on 2 cores `train_cpus = 1` trains two runs side by side, ~1.65x the steps/s of one), or a Ray
 cluster with `--address`; the driver writes nothing but the folders' results. A job whose result exists is skipped
 before anything is submitted (a training run is finished when final/model.zip and summary.json exist with its step
 count; an evaluation when its summary.json exists), and an interrupted training run resumes from its checkpoint. At
@@ -126,13 +127,13 @@ def load_study(path, out=None) -> dict:
     return {"out": root, "jobs": jobs, **cpus}
 
 
-def _train_job(cwd: str, out: str, config: TrainConfig) -> str:
+def _train_job(cwd: str, out: str, config: TrainConfig, threads: int = 2) -> str:
     import os
 
     from adaptgrasp.learning.train import train
 
     os.chdir(cwd)  # relative paths in configs (e.g. the grammar folder) mean what they mean to the driver
-    train(out, config, resume=Path(out, "config.json").exists(), progress=False)
+    train(out, config, resume=Path(out, "config.json").exists(), progress=False, threads=threads)
     return out
 
 
@@ -169,7 +170,8 @@ def run_study(path, out=None, address: str | None = None) -> dict:
             for job in pending:
                 if job.kind == "train":
                     job.out.parent.mkdir(parents=True, exist_ok=True)
-                    trained[job.out] = train_task.remote(cwd, str(job.out.resolve()), job.config)
+                    trained[job.out] = train_task.remote(cwd, str(job.out.resolve()), job.config,
+                                                         max(1, int(study["train_cpus"])))  # torch threads
             refs = list(trained.values())
             for job in pending:
                 if job.kind == "eval":
