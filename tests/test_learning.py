@@ -171,7 +171,7 @@ def test_snapshot_buffer_memory_at_500k_transitions_is_bounded():
 
 
 def test_oracle_episodes_seed_the_replay_buffer(tmp_path):
-    from adaptgrasp.learning.demos import scripted_transitions
+    from adaptgrasp.learning.demos import _columns, scripted_transitions
     from adaptgrasp.learning.train import DEMO_SEED
     from adaptgrasp.learning.variants import make_variant_env
 
@@ -179,11 +179,12 @@ def test_oracle_episodes_seed_the_replay_buffer(tmp_path):
     train(tmp_path / "run", config, progress=False)
     buffer = restore(latest_checkpoint(tmp_path / "run")).replay_buffer
     demo = scripted_transitions(make_variant_env("state", config.task.task_config()), 3, DEMO_SEED)
-    rows = -(-len(demo) // config.n_envs)
-    assert buffer.pos == rows + 100 // config.n_envs  # the oracle's rows first, then the environment steps
-    flat = lambda a: a[:rows].reshape(rows * config.n_envs, -1)[:len(demo)]  # noqa: E731
-    assert np.allclose(flat(buffer.actions), [t["action"] for t in demo])
-    assert np.allclose(flat(buffer.observations), [t["obs"] for t in demo])
+    columns = _columns(demo, config.n_envs)  # the layout itself is tested in test_demos
+    rows = len(columns[0])
+    assert sum(len(e) for e in columns) >= len(demo) and buffer.pos == rows + 100 // config.n_envs  # oracle rows first
+    for j, column in enumerate(columns):
+        assert np.allclose(buffer.actions[:rows, j], [t["action"] for t in column])
+        assert np.allclose(buffer.observations[:rows, j], [t["obs"] for t in column])
 
 
 def test_sac_learns_the_easy_state_task(tmp_path):

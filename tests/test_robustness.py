@@ -119,3 +119,16 @@ def test_compare_two_shifts_of_the_same_episodes(tmp_path):
 
     assert main(["compare", str(tmp_path / "told"), "--b", str(tmp_path / "true")]) == 0
     assert main(["compare", str(tmp_path / "nothing"), "--b", str(tmp_path / "true")]) == 2
+
+
+def test_an_older_evaluation_groups_with_a_newer_one_of_the_same_shift(tmp_path):
+    """A field added to EvalSpec later (e.g. e_claim) counts as its default in older summaries."""
+    cells = [{"mu_obj": 0.2}, {"mu_obj": 1.0}]
+    records = [_record(c, i, True, None, mu_obj=cells[c]["mu_obj"]) for c in range(2) for i in range(10)]
+    _write_eval(tmp_path / "old", "latent", 0, records, cells)
+    _write_eval(tmp_path / "new", "latent", 1, records, cells)
+    summary = json.loads((tmp_path / "new" / "summary.json").read_text())
+    summary["spec"]["e_claim"] = []
+    (tmp_path / "new" / "summary.json").write_text(json.dumps(summary))
+    (section,) = robustness([tmp_path / "old", tmp_path / "new"], tmp_path / "out")["sections"]
+    assert section["variants"]["latent"][0]["seeds"] == 2

@@ -36,8 +36,8 @@ PRESETS = {
     "smoke": Preset(
         variants=("latent_env", "latent", "visual", "state"), seeds=(0,),
         steps={v: 1_200 for v in VARIANTS},
-        train={"n_envs": 2, "gradient_steps": 1, "learning_starts": 400, "demo_episodes": 2, "batch_size": 64, "buffer_size": 5_000,
-               "eval_every": 600, "eval_episodes": 2, "checkpoint_every": 600, "net_arch": (64, 64)},
+        train={"n_envs": 2, "gradient_steps": 1, "learning_starts": 400, "demo_episodes": 2, "batch_size": 64,
+               "buffer_size": 5_000, "eval_every": 600, "eval_episodes": 2, "checkpoint_every": 600, "net_arch": (64, 64)},
         grammar={"data": {"episodes": 40, "held_out_episodes": 12}, "target_latents": (8, 32), "target_steps": 15,
                  "gripper_steps": 10, "fusion_steps": 40, "n_train_grippers": 8, "width": 4, "checkpoint_every": 10},
         description="every stage in a few minutes, for CI and first contact (numbers mean nothing)",
@@ -46,10 +46,10 @@ PRESETS = {
         variants=("latent_env", "latent"), seeds=(0, 1, 2),
         steps={"latent_env": 100_000, "latent": 100_000, "visual": 100_000, "state": 100_000},
         train={}, grammar=None,
-        description="latent_env and latent x 3 seeds at 100k steps each, two runs side by side (~30 min a pair at "
-                    "~55 steps/s each, ~1.5 h for the six, plus ~26 min for the grammar fit when it is missing: "
-                    "~2 h here); visual only on request (--variants visual): its CNN makes an update ~27x dearer "
-                    "(656 ms), ~9 h for 100k steps on this CPU (estimated)",
+        description="latent_env and latent x 3 seeds at 100k steps each, two runs side by side (~33 min a pair at "
+                    "the measured ~51 steps/s each, ~1.7 h for the six, plus ~26 min for the grammar fit when it is "
+                    "missing: ~2.1 h here, estimated); visual only on request (--variants visual): its CNN makes an "
+                    "update ~27x dearer (656 ms), ~9 h for 100k steps on this CPU (estimated)",
     ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
@@ -132,15 +132,16 @@ def _steps_done(run: Path) -> int:
 
 
 def _train_parallel(jobs: list[tuple[Path, TrainConfig]], parallel: int, progress: bool) -> None:
-    """Train `parallel` runs at a time, each a spawned process with one torch thread per run sharing the cores
-    (on 2 cores, two 1-thread learners side by side make ~1.65x the steps/s of one 2-thread learner)."""
+    """Train `parallel` runs at a time, each a spawned process, the cores shared out as torch threads (on 2 cores,
+    two 1-thread learners side by side: 50-52 steps/s each, ~1.4x the 72 of one 2-thread learner alone)."""
     import multiprocessing as mp
+    import os
     import time
 
     from tqdm import tqdm
 
     context = mp.get_context("spawn")
-    threads = max(1, 2 // parallel)
+    threads = max(1, (os.cpu_count() or 2) // parallel)  # the cores shared out among the runs
     pending, running = list(jobs), []
     bar = tqdm(total=sum(c.total_steps for _, c in jobs), disable=not progress, desc="training", unit="step")
     done_steps = 0

@@ -16,7 +16,7 @@
     episodes = 100
 
 Local Ray by default (one machine; a training job takes `train_cpus` cores and as many torch threads, an evaluation
-`eval_cpus`; on 2 cores `train_cpus = 1` trains two runs side by side, ~1.65x the steps/s of one), or a Ray
+`eval_cpus`; on 2 cores `train_cpus = 1` trains two runs side by side, ~1.4x the steps/s of one), or a Ray
 cluster with `--address`; the driver writes nothing but the folders' results. A job whose result exists is skipped
 before anything is submitted (a training run is finished when final/model.zip and summary.json exist with its step
 count; an evaluation when its summary.json exists), and an interrupted training run resumes from its checkpoint. At

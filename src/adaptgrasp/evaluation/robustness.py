@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import html
 import json
 from collections import defaultdict
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from adaptgrasp.evaluation.evaluate import read_records
+from adaptgrasp.evaluation.evaluate import EvalSpec, read_records
 from adaptgrasp.metrics import bootstrap_ci
 from adaptgrasp.sim.physics import PARAM_NAMES
 
@@ -46,7 +47,10 @@ def _variant_rank(variant: str) -> tuple:
 
 
 def _spec_key(spec: dict) -> str:
-    return json.dumps(spec, sort_keys=True)
+    """The shift an evaluation measured; fields its version did not have yet count as their defaults, so older and
+    newer evaluations of the same shift group together."""
+    defaults = json.loads(json.dumps(dataclasses.asdict(EvalSpec())))
+    return json.dumps({**defaults, **spec}, sort_keys=True)
 
 
 def failure_modes(records: list[dict], parameter: str, bins: int = 4) -> list[dict]:
@@ -190,7 +194,8 @@ def _sweep_figure(title: str, cells: list[dict], groups: dict[str, list[dict]], 
             ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs])
             ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys])
             ax.set_xlabel(xname)
-            ax.set_ylabel(yname)
+            if ax is axes[0][0]:  # the panels share the y axis; a label on each would run into the next panel
+                ax.set_ylabel(yname)
             ax.set_title(f"{variant}", fontsize=9)
         fig.colorbar(image, ax=axes[0].tolist(), label="success")
     else:
