@@ -32,6 +32,8 @@ def _rows(path):
     ("n_steps", 0, "n_steps"),
     ("n_steps", 50, "n_steps"),
     ("target_entropy", float("nan"), "target_entropy"),
+    ("e_scale", 0.0, "e_scale"),
+    ("e_scale", float("nan"), "e_scale"),
 ])
 def test_bad_training_config_names_the_field(field, value, match):
     with pytest.raises(ValueError, match=match):
@@ -41,6 +43,24 @@ def test_bad_training_config_names_the_field(field, value, match):
 def test_visual_variant_refuses_n_step_returns():
     with pytest.raises(ValueError, match="n_steps must be 1 for the visual"):
         TrainConfig(variant="visual", n_steps=3)
+
+
+def test_e_scale_is_for_latent_env_only():
+    with pytest.raises(ValueError, match="e_scale 0.25 is for the latent_env variant only"):
+        TrainConfig(variant="latent", e_scale=0.25)
+
+
+def test_scaled_context_multiplies_only_the_e_block():
+    from adaptgrasp.learning.context import ScaledContext
+
+    extractor = ScaledContext(spaces.Box(-np.inf, np.inf, (45,), np.float32), e_dims=8, e_scale=0.25)
+    obs = torch.arange(2 * 45, dtype=torch.float32).reshape(2, 45)
+    out = extractor(obs)
+    assert extractor.features_dim == 45
+    assert torch.equal(out[:, :37], obs[:, :37])
+    assert torch.equal(out[:, 37:], 0.25 * obs[:, 37:])
+    with pytest.raises(ValueError, match="e_dims"):
+        ScaledContext(spaces.Box(-1, 1, (4,), np.float32), e_dims=5)
 
 
 def test_latent_variant_without_grammar_fails_before_any_work(tmp_path):
@@ -123,6 +143,29 @@ def test_loaded_policy_gives_identical_deterministic_actions(tmp_path):
     assert np.array_equal(actions_a, actions_b)
     stochastic, _ = a.predict(obs, deterministic=False)
     assert not np.array_equal(actions_a, stochastic)
+
+
+def test_e_scale_reaches_actor_and_critics_and_survives_save_and_load(tmp_path, grammar_dir):
+    out = tmp_path / "run"
+    config = TrainConfig(variant="latent_env", total_steps=300, e_scale=0.25, grammar=str(grammar_dir),
+                         **{**TINY, "demo_episodes": 0})
+    train(out, config, progress=False)
+    model = load_policy(out)
+    for extractor in (model.actor.features_extractor, model.critic.features_extractor,
+                      model.critic_target.features_extractor):
+        assert torch.equal(extractor.scale[-8:], torch.full((8,), 0.25))
+        assert torch.equal(extractor.scale[:-8], torch.ones(extractor.scale.numel() - 8))
+    # the actor sees e through the factor: the trained policy on obs acts as the same weights with the factor
+    # removed acting on obs whose e block was scaled down beforehand
+    obs = np.random.default_rng(1).normal(size=(8, model.observation_space.shape[0])).astype(np.float32)
+    plain = load_policy(out)
+    plain.actor.features_extractor.scale[-8:] = 1.0
+    prescaled = obs.copy()
+    prescaled[:, -8:] *= 0.25
+    assert np.allclose(model.predict(obs, deterministic=True)[0], plain.predict(prescaled, deterministic=True)[0],
+                       atol=1e-6)
+    assert not np.allclose(model.predict(obs, deterministic=True)[0], plain.predict(obs, deterministic=True)[0],
+                           atol=1e-6)
 
 
 def _space(size=8):

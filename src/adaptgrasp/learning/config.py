@@ -82,6 +82,10 @@ class TrainConfig:
     z_encoder: Literal["own", "latent"] = "own"
     """Which grammar artifact encodes z_0 for latent_env: 'own' (its fusion model saw e, Eq. obs_latent_env) or
     'latent' (the e-free one: an ablation that separates e in the observation from e in the encoder)."""
+    e_scale: float = 1.0
+    """Factor on e at the networks' input (latent_env only; `adaptgrasp.learning.context`): below 1 lets SAC start
+    from a network that leans on z_0 and p_t and grow its use of e as the losses ask. The observation itself (what
+    evaluation shifts and records) keeps e unscaled."""
     visual_features: int = 32
     """d_v of the visual variant's CNN."""
     eval_every: int = 20_000
@@ -99,6 +103,11 @@ class TrainConfig:
             raise ValueError(f"train.z_encoder must be 'own' or 'latent', got {self.z_encoder!r}")
         if self.z_encoder != "own" and self.variant != "latent_env":
             raise ValueError(f"train.z_encoder {self.z_encoder!r} is for the latent_env variant only")
+        if not (0 < self.e_scale <= 10):
+            raise ValueError(f"train.e_scale must lie in (0, 10], got {self.e_scale}")
+        if self.e_scale != 1.0 and self.variant != "latent_env":
+            raise ValueError(f"train.e_scale {self.e_scale} is for the latent_env variant only (the others have no e "
+                             "block at the end of their observation)")
         if self.n_steps > 20:
             raise ValueError(f"train.n_steps must lie in [1, 20], got {self.n_steps}")
         if self.n_steps > 1 and self.variant == "visual":

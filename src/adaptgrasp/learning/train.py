@@ -70,6 +70,12 @@ def build_model(config: TrainConfig, env):
         policy_kwargs.update(features_extractor_class=SnapshotCNN,
                              features_extractor_kwargs={"features_dim": config.visual_features})
         extra["replay_buffer_class"] = SnapshotReplayBuffer
+    elif config.e_scale != 1.0:
+        from adaptgrasp.learning.context import ScaledContext
+        from adaptgrasp.sim.physics import PARAM_NAMES
+
+        policy_kwargs.update(features_extractor_class=ScaledContext,
+                             features_extractor_kwargs={"e_dims": len(PARAM_NAMES), "e_scale": config.e_scale})
     return SAC("MultiInputPolicy" if config.variant == "visual" else "MlpPolicy", env,
                learning_rate=config.learning_rate, buffer_size=config.buffer_size,
                learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
@@ -216,7 +222,8 @@ class _Monitor(BaseCallback):
         if self.checkpoint_due:
             self.save()
             self.checkpoint_due = False
-            self.next_checkpoint = (self.num_timesteps // self.config.checkpoint_every + 1) * self.config.checkpoint_every
+            every = self.config.checkpoint_every
+            self.next_checkpoint = (self.num_timesteps // every + 1) * every
 
     def save(self) -> None:
         _save_checkpoint(self.model, self.out, {"step": self.num_timesteps, "episodes": self.episodes_done})
