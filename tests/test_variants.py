@@ -71,6 +71,10 @@ def test_latent_env_with_the_e_free_encoder_is_latent_plus_e(grammar_dir):
     for env in (latent, ablated, own):
         env.close()
     assert TrainConfig(variant="latent_env", z_encoder="latent").encoder_artifact == "latent"
+    assert TrainConfig(variant="latent_env", z_encoder="latent").label == "latent_env (z_encoder latent)"
+    assert TrainConfig(variant="latent_env", z_encoder="latent", e_scale=0.1).label == \
+        "latent_env (z_encoder latent, e_scale 0.1)"
+    assert TrainConfig(variant="latent").label == "latent"
     assert TrainConfig(variant="latent").encoder_artifact == "latent"
     assert TrainConfig(variant="state").encoder_artifact is None
     with pytest.raises(ValueError, match="latent_env variant only"):

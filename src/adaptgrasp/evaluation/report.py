@@ -16,13 +16,19 @@ from pathlib import Path
 
 import numpy as np
 
+from adaptgrasp.learning.config import TrainConfig, label_rank
 from adaptgrasp.metrics import bootstrap_ci, first_crossing, rolling_success, smooth, time_to_threshold
 
-VARIANT_ORDER = ("latent_env", "latent", "visual", "state")
 VARIANT_TITLES = {"latent_env": "Latent+Env", "latent": "Latent-only", "visual": "One-shot visual",
                   "state": "State (privileged)"}
 COLUMNS = ("steps", "S_max", "S_final_smoothed", "S_mean_last_10pct", "N_first_0.95", "N_0.95_W50k",
            "N_0.95_W200k", "R_final")
+
+
+def _title(label: str) -> str:
+    """The paper's name of a run label's variant, with the label's options kept: 'Latent+Env (e_scale 0.25)'."""
+    variant, _, options = label.partition(" ")
+    return VARIANT_TITLES.get(variant, variant) + (f" {options}" if options else "")
 
 
 def _read_episodes(run: Path) -> dict[str, np.ndarray]:
@@ -36,7 +42,8 @@ def _read_episodes(run: Path) -> dict[str, np.ndarray]:
             "return": np.array([float(r["return"]) for r in rows])}
 
 
-def _read_scalars(run: Path, tags=("train/actor_loss", "train/critic_loss")) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def _read_scalars(run: Path, tags=("train/actor_loss", "train/critic_loss")) -> dict[str, tuple[np.ndarray,
+                                                                                              np.ndarray]]:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     out = {tag: (np.zeros(0), np.zeros(0)) for tag in tags}
@@ -82,7 +89,7 @@ def run_summary(run, window: int = 100, log_every: int = 1000, max_steps: int | 
     r_steps, ret = _logged(ep_steps, returns, log_every, total)
     last = steps >= 0.9 * total
     row = {
-        "variant": config["variant"], "seed": config["seed"], "run": run.name,
+        "variant": TrainConfig.from_dict(config).label, "seed": config["seed"], "run": run.name,
         "steps": float(total),
         "S_max": float(success.max()) if len(success) else math.nan,
         "S_final_smoothed": float(smooth(success)[-1]) if len(success) else math.nan,
@@ -156,7 +163,7 @@ def report(run_dirs, out_dir, window: int = 100, log_every: int = 1000, max_step
     for run in runs:
         summary = run_summary(run, window, log_every, max_steps)
         per_variant[summary["row"]["variant"]].append(summary)
-    variants = [v for v in VARIANT_ORDER if v in per_variant]
+    variants = sorted(per_variant, key=label_rank)
     table = {v: _aggregate([s["row"] for s in per_variant[v]]) for v in variants}
     result = {"window_episodes": window, "log_every_steps": log_every, "tau": 0.95, "max_steps": max_steps,
               "variants": table,
@@ -171,7 +178,7 @@ def report(run_dirs, out_dir, window: int = 100, log_every: int = 1000, max_step
             writer.writerow([row["variant"], row["seed"], *("" if row[c] is None else row[c] for c in COLUMNS)])
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for v in variants:
-        lines.append("| " + " | ".join([VARIANT_TITLES[v], str(table[v]["seeds"]),
+        lines.append("| " + " | ".join([_title(v), str(table[v]["seeds"]),
                                         *(_cell(table[v][c], c) for c in COLUMNS)]) + " |")
     legend = (f"\nS: rolling success over {window} episodes, logged every {log_every} steps; mean +- std across seeds "
               "[bootstrap 95 % interval]; N_first_0.95: first logged step with S >= 0.95; N_0.95_W: sustained "
@@ -216,7 +223,7 @@ def _figure(per_variant: dict, variants: list[str], out: Path) -> None:
             if key == "success":
                 ax.set_ylim(-0.02, 1.02)
                 ax.axhline(0.95, color="0.5", lw=0.8, ls="--")
-                ax.set_title(f"{VARIANT_TITLES[variant]} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+                ax.set_title(f"{_title(variant)} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
             if col == 0:
                 ax.set_ylabel(label)
             if row == len(rows) - 1:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from adaptgrasp.evaluation.evaluate import EvalSpec, read_records
+from adaptgrasp.learning.config import label_rank
 from adaptgrasp.metrics import bootstrap_ci
 from adaptgrasp.sim.physics import PARAM_NAMES
 
@@ -37,13 +38,9 @@ def load_eval(folder) -> dict:
         raise ValueError(f"{folder} is not an `adaptgrasp eval` folder (needs summary.json and episodes.jsonl)")
     summary = json.loads(summary_path.read_text())
     return {"folder": folder, "summary": summary, "records": read_records(records_path),
-            "variant": summary["variant"], "seed": summary["seed"], "spec_key": _spec_key(summary["spec"])}
-
-
-def _variant_rank(variant: str) -> tuple:
-    from adaptgrasp.evaluation.report import VARIANT_ORDER
-
-    return (VARIANT_ORDER.index(variant) if variant in VARIANT_ORDER else len(VARIANT_ORDER), variant)
+            # the arm's label (variant plus non-default input options); evaluations from before labels: the variant
+            "variant": summary.get("label", summary["variant"]), "seed": summary["seed"],
+            "spec_key": _spec_key(summary["spec"])}
 
 
 def _spec_key(spec: dict) -> str:
@@ -130,7 +127,7 @@ def _failure_figure(per_variant: dict[str, list[dict]], out: Path) -> str:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    variants = sorted(per_variant)
+    variants = sorted(per_variant, key=label_rank)
     fig, axes = plt.subplots(len(variants), len(FAILURE_PARAMETERS), figsize=(3.2 * len(FAILURE_PARAMETERS),
                              2.6 * len(variants)), squeeze=False, sharey=True)
     colors = plt.get_cmap("tab10")
@@ -167,7 +164,7 @@ def _sweep_figure(title: str, cells: list[dict], groups: dict[str, list[dict]], 
     if len(swept) == 1:
         name = swept[0]
         fig, ax = plt.subplots(figsize=(5, 3.4))
-        for variant, evals in sorted(groups.items()):
+        for variant, evals in sorted(groups.items(), key=lambda g: label_rank(g[0])):
             x = [c["physics"][name] for c in cells]
             stats = [seeded_success(evals, i) for i in range(len(cells))]
             order = np.argsort(x)
@@ -184,7 +181,7 @@ def _sweep_figure(title: str, cells: list[dict], groups: dict[str, list[dict]], 
         xs = sorted({c["physics"][xname] for c in cells})
         ys = sorted({c["physics"][yname] for c in cells})
         fig, axes = plt.subplots(1, len(groups), figsize=(4.2 * len(groups), 3.6), squeeze=False)
-        for ax, (variant, evals) in zip(axes[0], sorted(groups.items())):
+        for ax, (variant, evals) in zip(axes[0], sorted(groups.items(), key=lambda g: label_rank(g[0]))):
             grid = np.full((len(ys), len(xs)), np.nan)
             for i, c in enumerate(cells):
                 grid[ys.index(c["physics"][yname]), xs.index(c["physics"][xname])] = seeded_success(evals, i)["mean"]
@@ -228,10 +225,10 @@ def robustness(eval_dirs, out_dir) -> dict:
         any_eval = next(iter(groups.values()))[0]
         cells = any_eval["summary"]["cells"]
         section = {"spec": spec, "shift": _describe(spec), "variants": {}, "paired": []}
-        for variant, members in sorted(groups.items()):
+        for variant, members in sorted(groups.items(), key=lambda g: label_rank(g[0])):
             section["variants"][variant] = [{"physics": c["physics"], **seeded_success(members, i)}
                                             for i, c in enumerate(cells)]
-        names = sorted(groups, key=_variant_rank)  # latent_env first: differences read "latent_env - latent"
+        names = sorted(groups, key=label_rank)  # latent_env first: differences read "latent_env - latent"
         for i, a in enumerate(names):
             for b in names[i + 1:]:
                 section["paired"].append({"a": a, "b": b, **paired_difference(groups[a], groups[b])})
@@ -261,12 +258,12 @@ def _fmt(stats: dict) -> str:
 def _markdown(sections: list[dict], failure: dict) -> str:
     lines = ["# Robustness", ""]
     for s in sections:
-        lines += [f"## {s['shift']}", "", "| cell | " + " | ".join(sorted(s["variants"])) + " |",
+        lines += [f"## {s['shift']}", "", "| cell | " + " | ".join(s["variants"]) + " |",
                   "|---|" + "---|" * len(s["variants"])]
         n_cells = len(next(iter(s["variants"].values())))
         for i in range(n_cells):
             physics = next(iter(s["variants"].values()))[i]["physics"] or "as sampled"
-            lines.append(f"| {physics} | " + " | ".join(_fmt(s["variants"][v][i]) for v in sorted(s["variants"]))
+            lines.append(f"| {physics} | " + " | ".join(_fmt(s["variants"][v][i]) for v in s["variants"])
                          + " |")
         for p in s["paired"]:
             low, high = p["ci95"]
@@ -275,7 +272,7 @@ def _markdown(sections: list[dict], failure: dict) -> str:
                          f"{p['pairs']} matched episodes ({verdict})")
         lines.append("")
     lines += ["## Failure modes (outcome rates per physics bin, all evaluations pooled)", ""]
-    for variant, params in sorted(failure.items()):
+    for variant, params in sorted(failure.items(), key=lambda g: label_rank(g[0])):
         for parameter, bins in params.items():
             lines += [f"**{variant}, {parameter}**", "", "| bin | episodes | " + " | ".join(OUTCOMES) + " |",
                       "|---|---|" + "---|" * len(OUTCOMES)]

@@ -11,6 +11,14 @@ from adaptgrasp.checks import require_ints
 
 VARIANTS = ("latent", "latent_env", "visual", "state")
 """Observation variants (paper Sec. 7.1, plus the privileged `state` reference); see learning.variants."""
+VARIANT_ORDER = ("latent_env", "latent", "visual", "state")
+"""The order of variants in reports: latent_env first, so paired differences read "latent_env - latent"."""
+
+
+def label_rank(label: str) -> tuple:
+    """Sort key of a run label (see TrainConfig.label): by variant in VARIANT_ORDER, then the options' text."""
+    variant = label.split(" ", 1)[0]
+    return (VARIANT_ORDER.index(variant) if variant in VARIANT_ORDER else len(VARIANT_ORDER), label)
 
 
 @dataclass(frozen=True)
@@ -131,6 +139,15 @@ class TrainConfig:
         if self.variant not in ("latent", "latent_env"):
             return None
         return self.variant if self.z_encoder == "own" else self.z_encoder
+
+    @property
+    def label(self) -> str:
+        """The arm this run belongs to in reports: the variant, plus the options that change its inputs when they
+        are not the defaults (e.g. 'latent_env (e_scale 0.25)'), so such runs are never averaged with the
+        variant's plain runs."""
+        options = ([f"z_encoder {self.z_encoder}"] if self.z_encoder != "own" else []) + \
+            ([f"e_scale {self.e_scale:g}"] if self.e_scale != 1.0 else [])
+        return self.variant + (f" ({', '.join(options)})" if options else "")
 
     def to_dict(self) -> dict:
         return json.loads(json.dumps(dataclasses.asdict(self)))
