@@ -6,13 +6,15 @@ import json
 import pytest
 
 from adaptgrasp.evaluation.report import report
+from adaptgrasp.learning.config import TrainConfig
 
 
 def _run(root, name, variant, seed, outcomes, steps_per_episode=50, total=None, **options):
     run = root / name
     run.mkdir(parents=True)
     total = total or steps_per_episode * len(outcomes)
-    (run / "config.json").write_text(json.dumps({"variant": variant, "seed": seed, "total_steps": total, **options}))
+    config = TrainConfig(variant=variant, seed=seed, total_steps=total, **options)
+    (run / "config.json").write_text(json.dumps(config.to_dict()))
     with (run / "episodes.csv").open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["step", "success", "return", "length", "failure"])
@@ -53,17 +55,26 @@ def test_summary_table_numbers(tmp_path):
 
 
 def test_runs_with_other_input_options_are_their_own_arm(tmp_path):
-    plain = _run(tmp_path, "plain", "latent_env", 0, [0] * 200)
-    scaled = [_run(tmp_path, f"scaled{s}", "latent_env", s, [1] * 200, e_scale=0.25) for s in (0, 1)]
+    default = [_run(tmp_path, f"default{s}", "latent_env", s, [1] * 200) for s in (0, 1)]
+    unscaled = _run(tmp_path, "unscaled", "latent_env", 0, [0] * 200, e_scale=1.0)
     ablation = _run(tmp_path, "ablation", "latent_env", 0, [1, 0] * 100, z_encoder="latent")
     latent = _run(tmp_path, "latent", "latent", 0, [1] * 200)
-    result = report([latent, *scaled, ablation, plain], tmp_path / "report", window=100, log_every=1000)
-    # latent_env's arms first (plain, then the options' text), then latent
-    assert list(result["variants"]) == ["latent_env", "latent_env (e_scale 0.25)", "latent_env (z_encoder latent)",
+    result = report([latent, *default, ablation, unscaled], tmp_path / "report", window=100, log_every=1000)
+    # latent_env's arms first (its defaults, then the options' text), then latent
+    assert list(result["variants"]) == ["latent_env", "latent_env (e_scale 1)", "latent_env (z_encoder latent)",
                                         "latent"]
-    assert result["variants"]["latent_env"]["S_max"]["mean"] == 0.0  # never averaged with the scaled runs
-    assert result["variants"]["latent_env (e_scale 0.25)"]["seeds"] == 2
-    assert "| Latent+Env (e_scale 0.25) | 2 |" in (tmp_path / "report" / "summary.md").read_text()
+    assert result["variants"]["latent_env"]["seeds"] == 2 and result["variants"]["latent_env"]["S_max"]["mean"] == 1
+    assert result["variants"]["latent_env (e_scale 1)"]["S_max"]["mean"] == 0.0  # never averaged with the others
+    assert "| Latent+Env (e_scale 1) | 1 |" in (tmp_path / "report" / "summary.md").read_text()
+
+
+def test_a_latent_env_run_saved_before_e_scale_existed_reads_as_unscaled(tmp_path):
+    run = _run(tmp_path, "old", "latent_env", 0, [1] * 200)
+    saved = json.loads((run / "config.json").read_text())
+    del saved["e_scale"]
+    (run / "config.json").write_text(json.dumps(saved))
+    (row,) = report([run], tmp_path / "report", window=100, log_every=1000)["runs"]
+    assert row["variant"] == "latent_env (e_scale 1)"
 
 
 def test_report_refuses_folders_that_are_not_runs(tmp_path):

@@ -58,10 +58,11 @@ def test_paired_difference_and_seeded_success():
         paired_difference(a, [{"records": [_record(0, 999, True, None)]}])
 
 
-def _write_eval(folder, variant, seed, records, cells, label=None):
+def _write_eval(folder, variant, seed, records, cells, old=False):
+    """An eval folder of the variant's default arm; old: written before labels existed (no label)."""
     folder.mkdir(parents=True)
     spec = {"episodes": 10, "seed": 0, "sweep": ["mu_obj=0.2,1.0"]}
-    labelled = {"label": label} if label else {}  # evaluations from before labels existed have none
+    labelled = {} if old else {"label": variant}
     (folder / "summary.json").write_text(json.dumps({"variant": variant, "seed": seed, "spec": spec, **labelled,
                                                      "cells": [{"physics": c} for c in cells]}))
     (folder / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
@@ -89,20 +90,20 @@ def test_robustness_page_from_eval_folders(tmp_path):
 def test_evaluations_group_by_label_so_an_option_is_its_own_arm(tmp_path):
     cells = [{"mu_obj": 0.2}, {"mu_obj": 1.0}]
     folders = []
-    for name, label, succeeds in (("plain", None, False), ("scaled", "latent_env (e_scale 0.25)", True),
-                                  ("latent", "latent", True)):
+    # "old": written before labels (and e_scale) existed, so its run had e unscaled
+    for name, succeeds in (("old", False), ("default", True), ("latent", True)):
         records = [_record(c, i, succeeds, None if succeeds else "slip", mu_obj=cells[c]["mu_obj"])
                    for c in range(2) for i in range(10)]
         variant = "latent" if name == "latent" else "latent_env"
-        _write_eval(tmp_path / name, variant, 0, records, cells, label=label)
+        _write_eval(tmp_path / name, variant, 0, records, cells, old=name == "old")
         folders.append(tmp_path / name)
     (section,) = robustness(folders, tmp_path / "out")["sections"]
-    assert list(section["variants"]) == ["latent_env", "latent_env (e_scale 0.25)", "latent"]
-    assert section["variants"]["latent_env"][0]["mean"] == 0.0
-    assert section["variants"]["latent_env (e_scale 0.25)"][0]["mean"] == 1.0
+    assert list(section["variants"]) == ["latent_env", "latent_env (e_scale 1)", "latent"]
+    assert section["variants"]["latent_env (e_scale 1)"][0]["mean"] == 0.0
+    assert section["variants"]["latent_env"][0]["mean"] == 1.0
     pairs = {(p["a"], p["b"]): p["difference"] for p in section["paired"]}
-    assert pairs[("latent_env", "latent_env (e_scale 0.25)")] == pytest.approx(-1.0)
-    assert pairs[("latent_env (e_scale 0.25)", "latent")] == pytest.approx(0.0)
+    assert pairs[("latent_env", "latent_env (e_scale 1)")] == pytest.approx(1.0)
+    assert pairs[("latent_env", "latent")] == pytest.approx(0.0)
 
 
 def test_report_command_gains_the_robustness_section(tmp_path, capsys):

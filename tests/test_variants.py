@@ -81,6 +81,18 @@ def test_latent_env_with_the_e_free_encoder_is_latent_plus_e(grammar_dir):
         TrainConfig(variant="latent", z_encoder="latent")
 
 
+def test_e_scale_defaults_per_variant_and_is_saved_resolved():
+    from adaptgrasp.learning.config import TrainConfig
+
+    assert TrainConfig(variant="latent_env").e_scale == 0.25 and TrainConfig(variant="latent_env").label == "latent_env"
+    assert TrainConfig(variant="latent_env", e_scale=1.0).label == "latent_env (e_scale 1)"
+    assert TrainConfig(variant="latent").e_scale == 1.0 and TrainConfig(variant="state").e_scale == 1.0
+    assert TrainConfig(variant="latent_env").to_dict()["e_scale"] == 0.25
+    # a config saved before the option existed ran with e unscaled
+    assert TrainConfig.from_dict({"variant": "latent_env"}).e_scale == 1.0
+    assert TrainConfig.from_dict({"variant": "latent"}).e_scale == 1.0
+
+
 def test_visual_variant_holds_the_first_snapshot():
     env = make_variant_env("visual", TaskConfig(proprioception=True))
     trace = _rollout(env, seed=2)

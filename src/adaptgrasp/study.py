@@ -59,13 +59,11 @@ class Job:
 
 def _train_config(variant: str, seed: int, total_steps: int, options: dict) -> TrainConfig:
     options = dict(options)
-    base = TrainConfig().to_dict()
-    task = {**base.pop("task"), **options.pop("task", {})}
-    unknown = sorted(set(options) - set(base))
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = sorted(set(options) - fields)
     if unknown:
         raise ValueError(f"study train.options: unknown TrainConfig fields {unknown}")
-    return TrainConfig.from_dict({**base, **options, "variant": variant, "seed": seed, "total_steps": total_steps,
-                                  "task": task})
+    return TrainConfig.from_options({**options, "variant": variant, "seed": seed, "total_steps": total_steps})
 
 
 def load_study(path, out=None) -> dict:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from adaptgrasp.evaluation.evaluate import EvalSpec, read_records
-from adaptgrasp.learning.config import label_rank
+from adaptgrasp.learning.config import TrainConfig, label_rank
 from adaptgrasp.metrics import bootstrap_ci
 from adaptgrasp.sim.physics import PARAM_NAMES
 
@@ -38,9 +38,14 @@ def load_eval(folder) -> dict:
         raise ValueError(f"{folder} is not an `adaptgrasp eval` folder (needs summary.json and episodes.jsonl)")
     summary = json.loads(summary_path.read_text())
     return {"folder": folder, "summary": summary, "records": read_records(records_path),
-            # the arm's label (variant plus non-default input options); evaluations from before labels: the variant
-            "variant": summary.get("label", summary["variant"]), "seed": summary["seed"],
+            "variant": _label(summary), "seed": summary["seed"],
             "spec_key": _spec_key(summary["spec"])}
+
+
+def _label(summary: dict) -> str:
+    """The evaluated run's arm (TrainConfig.label). An evaluation written before labels existed evaluated a run from
+    before e_scale existed, so it gets such a run's label (latent_env: 'latent_env (e_scale 1)')."""
+    return summary.get("label") or TrainConfig.from_dict({"variant": summary["variant"]}).label
 
 
 def _spec_key(spec: dict) -> str:

@@ -11,6 +11,9 @@ from adaptgrasp.checks import require_ints
 
 VARIANTS = ("latent", "latent_env", "visual", "state")
 """Observation variants (paper Sec. 7.1, plus the privileged `state` reference); see learning.variants."""
+E_SCALE = 0.25
+"""latent_env's default factor on e at the networks' input (TrainConfig.e_scale; measured in
+benchmarks/results/learning_escale_3seeds_100k.json)."""
 VARIANT_ORDER = ("latent_env", "latent", "visual", "state")
 """The order of variants in reports: latent_env first, so paired differences read "latent_env - latent"."""
 
@@ -90,10 +93,13 @@ class TrainConfig:
     z_encoder: Literal["own", "latent"] = "own"
     """Which grammar artifact encodes z_0 for latent_env: 'own' (its fusion model saw e, Eq. obs_latent_env) or
     'latent' (the e-free one: an ablation that separates e in the observation from e in the encoder)."""
-    e_scale: float = 1.0
-    """Factor on e at the networks' input (latent_env only; `adaptgrasp.learning.context`): below 1 lets SAC start
-    from a network that leans on z_0 and p_t and grow its use of e as the losses ask. The observation itself (what
-    evaluation shifts and records) keeps e unscaled."""
+    e_scale: float | None = None
+    """Factor on e at the networks' input (latent_env only; `adaptgrasp.learning.context`); None: the variant's
+    default, E_SCALE = 0.25 for latent_env (1 elsewhere). Below 1 lets SAC start from a network that leans on z_0
+    and p_t and grow its use of e as the losses ask: at 100k steps over 3 seeds, 0.25 lifts latent_env from 0.50 to
+    0.74 rolling success at 40k and to latent's level on every evaluation shift; 1 is the paper's plain input (the
+    default before this option, so runs saved without it read as 1). The observation itself (what evaluation shifts
+    and records) keeps e unscaled."""
     visual_features: int = 32
     """d_v of the visual variant's CNN."""
     eval_every: int = 20_000
@@ -111,6 +117,8 @@ class TrainConfig:
             raise ValueError(f"train.z_encoder must be 'own' or 'latent', got {self.z_encoder!r}")
         if self.z_encoder != "own" and self.variant != "latent_env":
             raise ValueError(f"train.z_encoder {self.z_encoder!r} is for the latent_env variant only")
+        if self.e_scale is None:  # resolved here, so a saved config names the factor its run used
+            object.__setattr__(self, "e_scale", E_SCALE if self.variant == "latent_env" else 1.0)
         if not (0 < self.e_scale <= 10):
             raise ValueError(f"train.e_scale must lie in (0, 10], got {self.e_scale}")
         if self.e_scale != 1.0 and self.variant != "latent_env":
@@ -143,19 +151,30 @@ class TrainConfig:
     @property
     def label(self) -> str:
         """The arm this run belongs to in reports: the variant, plus the options that change its inputs when they
-        are not the defaults (e.g. 'latent_env (e_scale 0.25)'), so such runs are never averaged with the
-        variant's plain runs."""
+        are not the variant's defaults (e.g. 'latent_env (e_scale 1)'), so such runs are never averaged with the
+        variant's default runs."""
+        default_scale = E_SCALE if self.variant == "latent_env" else 1.0
         options = ([f"z_encoder {self.z_encoder}"] if self.z_encoder != "own" else []) + \
-            ([f"e_scale {self.e_scale:g}"] if self.e_scale != 1.0 else [])
+            ([f"e_scale {self.e_scale:g}"] if self.e_scale != default_scale else [])
         return self.variant + (f" ({', '.join(options)})" if options else "")
 
     def to_dict(self) -> dict:
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
     @classmethod
-    def from_dict(cls, saved: dict) -> TrainConfig:
-        """The inverse of to_dict (JSON lists back to tuples), e.g. for a run folder's config.json."""
+    def from_options(cls, options: dict) -> TrainConfig:
+        """A config from plain options (JSON/TOML lists as tuples, `task` as a dict); unset fields take their
+        defaults, e_scale the variant's."""
         tuples = lambda d: {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}  # noqa: E731
+        options = dict(options)
+        task = TaskOptions(**tuples(options.pop("task", {})))
+        return cls(**tuples(options), task=task)
+
+    @classmethod
+    def from_dict(cls, saved: dict) -> TrainConfig:
+        """The inverse of to_dict, e.g. for a run folder's config.json: a setting the saved run predates is read as
+        what that run ran with (its default then)."""
         saved = dict(saved)
-        task = TaskOptions(**tuples(saved.pop("task", {})))
-        return cls(**tuples(saved), task=task)
+        if "e_scale" not in saved and saved.get("variant") == "latent_env":
+            saved["e_scale"] = 1.0  # written before the option existed: e entered unscaled
+        return cls.from_options(saved)
