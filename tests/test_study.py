@@ -64,3 +64,14 @@ def test_two_job_study_on_local_ray_and_a_rerun_does_nothing(tmp_path):
     again = run_study(path, out)
     assert again["done"] == [] and len(again["skipped"]) == 2
     assert (run / "summary.json").stat().st_mtime_ns == stamp
+
+
+def test_study_training_jobs_take_each_variants_defaults_and_the_given_options(tmp_path):
+    path = tmp_path / "study.toml"
+    path.write_text("[train]\nvariants = ['latent_env', 'latent']\nseeds = [3]\ntotal_steps = 500\n"
+                    "[train.options]\nnet_arch = [16, 16]\ntask = { horizon = 30 }\n")
+    jobs = {job.config.variant: job.config for job in load_study(path, tmp_path / "out")["jobs"]}
+    # a study is not a saved run: latent_env gets today's default factor on e, not the pre-option 1
+    assert jobs["latent_env"].e_scale == 0.25 and jobs["latent"].e_scale == 1.0
+    assert all(c.seed == 3 and c.total_steps == 500 and c.net_arch == (16, 16) for c in jobs.values())
+    assert all(c.task.horizon == 30 and c.task.randomize_physics for c in jobs.values())
