@@ -1,8 +1,8 @@
 """How e enters the latent_env networks: flattened like SB3's FlattenExtractor, the e block (the last entries of
 [z_0 || p_t || e]) multiplied by a constant.
 
-Why: e holds 8 entries of std ~0.58, z_0 32 entries of std ~0.26 (measured over 150 resets), so at initialization
-e carries more of the input variance than z_0 and p_t together, though most of its entries barely change what a
+Why: e holds 8 entries of std ~0.58, z_0 32 entries of std ~0.26 (measured over 150 resets): summed, e carries 44 %
+of the input variance (2.56; z_0 1.80, p_t 1.43), more than z_0, though most of its entries barely change what a
 good grasp is. A factor below 1 starts the networks close to the latent variant's and makes the e weights grow
 (Adam moves every weight by about the same step) only as far as the losses ask for.
 """
