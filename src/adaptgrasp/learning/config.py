@@ -97,9 +97,9 @@ class TrainConfig:
     """Factor on e at the networks' input (latent_env only; `adaptgrasp.learning.context`); None: the variant's
     default, E_SCALE = 0.25 for latent_env (1 elsewhere). Below 1 lets SAC start from a network that leans on z_0
     and p_t and grow its use of e as the losses ask: at 100k steps over 3 seeds, 0.25 lifts latent_env from 0.50 to
-    0.74 rolling success at 40k and to latent's level on every evaluation shift; 1 is the paper's plain input (the
-    default before this option, so runs saved without it read as 1). The observation itself (what evaluation shifts
-    and records) keeps e unscaled."""
+    0.74 rolling success at 40k and to latent's level on every evaluation shift but the slippery-heavy corner. 1 is
+    the paper's plain input (the default before this option, so runs saved without it read as 1). The observation
+    itself (what evaluation shifts and records) keeps e unscaled."""
     visual_features: int = 32
     """d_v of the visual variant's CNN."""
     eval_every: int = 20_000
