@@ -83,6 +83,13 @@ def test_robustness_page_from_eval_folders(tmp_path):
     for name in ("robustness.json", "robustness.md", "robustness.html", "failure_modes.png", section["figure"]):
         assert (tmp_path / "out" / name).exists(), name
     assert "failure_modes.png" in (tmp_path / "out" / "robustness.html").read_text()
+    # a later page in the same folder with fewer sections removes the earlier call's figures, nothing else
+    (tmp_path / "out" / "notes.txt").write_text("mine")
+    single = [_record(0, i, True, None, mu_obj=0.2) for i in range(10)]
+    _write_eval(tmp_path / "one_cell", "latent", 0, single, cells[:1])
+    robustness([tmp_path / "one_cell"], tmp_path / "out")
+    assert not (tmp_path / "out" / section["figure"]).exists()
+    assert (tmp_path / "out" / "notes.txt").exists() and (tmp_path / "out" / "failure_modes.png").exists()
     with pytest.raises(ValueError, match="not an `adaptgrasp eval` folder"):
         robustness([tmp_path], tmp_path / "out2")
 
@@ -104,6 +111,22 @@ def test_evaluations_group_by_label_so_an_option_is_its_own_arm(tmp_path):
     pairs = {(p["a"], p["b"]): p["difference"] for p in section["paired"]}
     assert pairs[("latent_env", "latent_env (e_scale 1)")] == pytest.approx(1.0)
     assert pairs[("latent_env", "latent")] == pytest.approx(0.0)
+
+
+def test_arm_label_comes_from_the_run_config_when_the_run_is_present(tmp_path):
+    from adaptgrasp.learning.config import TrainConfig
+
+    cells = [{"mu_obj": 0.2}, {"mu_obj": 1.0}]
+    records = [_record(c, i, True, None, mu_obj=cells[c]["mu_obj"]) for c in range(2) for i in range(10)]
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps(TrainConfig(variant="latent_env", e_scale=1.0).to_dict()))
+    for name, run_path in (("present", run), ("gone", tmp_path / "missing_run")):
+        _write_eval(tmp_path / name, "latent_env", 0, records, cells)  # both store the (stale) label "latent_env"
+        summary = json.loads((tmp_path / name / "summary.json").read_text())
+        (tmp_path / name / "summary.json").write_text(json.dumps({**summary, "run": str(run_path)}))
+    (section,) = robustness([tmp_path / "present", tmp_path / "gone"], tmp_path / "out")["sections"]
+    assert set(section["variants"]) == {"latent_env (e_scale 1)", "latent_env"}
 
 
 def test_report_command_gains_the_robustness_section(tmp_path, capsys):

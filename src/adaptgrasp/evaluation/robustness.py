@@ -43,8 +43,13 @@ def load_eval(folder) -> dict:
 
 
 def _label(summary: dict) -> str:
-    """The evaluated run's arm (TrainConfig.label). An evaluation written before labels existed evaluated a run from
-    before e_scale existed, so it gets such a run's label (latent_env: 'latent_env (e_scale 1)')."""
+    """The evaluated run's arm (TrainConfig.label): read from the run's config.json when that folder is here, so a
+    label rule added later applies to old evaluations too; else the label the evaluation stored. An evaluation
+    written before labels existed evaluated a run from before e_scale existed, so it gets such a run's label
+    (latent_env: 'latent_env (e_scale 1)')."""
+    config = Path(summary.get("run", "")) / "config.json"
+    if summary.get("run") and config.is_file():
+        return TrainConfig.from_dict(json.loads(config.read_text())).label
     return summary.get("label") or TrainConfig.from_dict({"variant": summary["variant"]}).label
 
 
@@ -221,6 +226,7 @@ def robustness(eval_dirs, out_dir) -> dict:
         raise ValueError("give at least one `adaptgrasp eval` folder")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    earlier = _figures_of(out / "robustness.json")
     by_spec: dict[str, dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
     for e in evals:
         by_spec[e["spec_key"]][e["variant"]].append(e)
@@ -252,7 +258,18 @@ def robustness(eval_dirs, out_dir) -> dict:
     markdown = _markdown(sections, failure)
     (out / "robustness.md").write_text(markdown)
     (out / "robustness.html").write_text(_html(markdown, [failure_png, *figures]))
+    for stale in earlier - {failure_png, *figures}:  # an earlier call's figures this page no longer shows
+        (out / stale).unlink(missing_ok=True)
     return result
+
+
+def _figures_of(result_path: Path) -> set[str]:
+    """The figure files an earlier `robustness` call wrote into this folder (named in its robustness.json)."""
+    if not result_path.is_file():
+        return set()
+    earlier = json.loads(result_path.read_text())
+    names = {s.get("figure") for s in earlier.get("sections", [])} | {earlier.get("failure_figure")}
+    return {n for n in names if n and Path(n).name == n}  # bare file names only: never a path elsewhere
 
 
 def _fmt(stats: dict) -> str:
