@@ -244,6 +244,24 @@ def test_gripper_starts_open_above_the_object(make_env):
         assert obs["p"][2] < 0
 
 
+def test_setpoint_error_is_near_zero_in_free_motion_and_large_when_pushing_into_the_table(make_env):
+    with pytest.raises(ValueError, match="setpoint_error=True needs proprioception=True"):
+        TaskConfig(setpoint_error=True)
+    env = make_env(snapshot=False, proprioception=True, setpoint_error=True)
+    assert env.observation_space["proprio"].shape == (5,)
+    obs, _ = env.reset(seed=0)
+    assert np.allclose(obs["proprio"][2:], 0.0, atol=1e-6)
+    obs, *_ = env.step(np.array([0.0, 0.0, 0.5, -1.0]))  # rising freely: the TCP follows its set-point
+    free = obs["proprio"][2:].copy()
+    for _ in range(15):  # straight down, open, until the fingertips meet the table or the object
+        obs, _, terminated, truncated, _ = env.step(np.array([0.0, 0.0, -1.0, -1.0]))
+        if terminated or truncated:
+            break
+    assert np.abs(free).max() < 0.01
+    assert obs["proprio"][4] < -0.02  # the set-point sits ~3 cm below a TCP that cannot follow
+    assert np.allclose(obs["proprio"][2:], env._setpoint[:3] - env.data.qpos[env._arm_slice][:3], atol=1e-6)
+
+
 def _back_project(snap):
     """World points of every pixel from the snapshot's depth, intrinsics and camera pose (OpenGL camera axes)."""
     depth, K = snap["depth"].astype(np.float64), snap["intrinsics"]

@@ -135,3 +135,20 @@ def test_bad_variant_and_missing_grammar_raise(tmp_path):
         make_variant_env("latent")
     with pytest.raises(ValueError, match="grammar fit"):
         make_variant_env("latent", grammar_dir=str(tmp_path))
+
+
+def test_setpoint_error_extends_p_t_and_is_its_own_arm(grammar_dir):
+    from adaptgrasp.learning.config import TaskOptions, TrainConfig
+
+    config = TrainConfig(variant="latent_env", task=TaskOptions(setpoint_error=True))
+    assert config.label == "latent_env (setpoint_error)"
+    assert TrainConfig.from_dict(config.to_dict()).task.setpoint_error
+    assert not TrainConfig.from_dict({"variant": "latent_env", "task": {}}).task.setpoint_error  # saved before it
+    env = make_variant_env("latent_env", config.task.task_config(), grammar_dir=str(grammar_dir))
+    assert env.observation_space.shape == (32 + 8 + 8,)
+    obs, info = env.reset(seed=3)
+    assert np.allclose(obs[-8:], info["e"])  # e stays last: ScaledContext scales the last 8 entries
+    state = make_variant_env("state", config.task.task_config())
+    assert state.observation_space.shape == (StateObservation.SIZE + 3,) == state.reset(seed=3)[0].shape
+    for e in (env, state):
+        e.close()

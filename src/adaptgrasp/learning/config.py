@@ -44,6 +44,9 @@ class TaskOptions:
     proprioception: bool = True
     """p_t also holds the finger gap and the TCP height (d_p = 5: latent 37-D, latent_env 45-D); False: the
     displacement alone (d_p = 3: 35 / 43-D), which aliases "closing" with "lifting" (see learning.variants)."""
+    setpoint_error: bool = False
+    """p_t also holds the arm's tracking error, set-point minus TCP (d_p = 8): a gripper blocked by the table looks
+    like a free one to the other entries, and a deterministic policy that keeps pushing down there never lifts."""
 
     def task_config(self):
         from adaptgrasp.sim.task import TaskConfig
@@ -51,7 +54,7 @@ class TaskOptions:
         return TaskConfig(randomize_physics=self.randomize_physics, object_ids=self.object_ids,
                           gripper_ids=self.gripper_ids, horizon=self.horizon, object_region=self.object_region,
                           tcp_start_xy=self.tcp_start_xy, lift_height=self.lift_height,
-                          proprioception=self.proprioception)
+                          proprioception=self.proprioception, setpoint_error=self.setpoint_error)
 
 
 @dataclass(frozen=True)
@@ -155,7 +158,8 @@ class TrainConfig:
         variant's default runs."""
         default_scale = E_SCALE if self.variant == "latent_env" else 1.0
         options = ([f"z_encoder {self.z_encoder}"] if self.z_encoder != "own" else []) + \
-            ([f"e_scale {self.e_scale:g}"] if self.e_scale != default_scale else [])
+            ([f"e_scale {self.e_scale:g}"] if self.e_scale != default_scale else []) + \
+            (["setpoint_error"] if self.task.setpoint_error else [])
         return self.variant + (f" ({', '.join(options)})" if options else "")
 
     def to_dict(self) -> dict:

@@ -53,13 +53,15 @@ def grammar_artifact(grammar_dir, variant: str) -> Path:
 
 
 def execution_state(obs) -> np.ndarray:
-    """p_t (float32, decimetres): [object - TCP (3)] or, with proprioception, [object - TCP, finger gap, TCP height]."""
+    """p_t (float32, decimetres): [object - TCP (3)] or, with proprioception, [object - TCP, finger gap, TCP height]
+    (and with TaskConfig.setpoint_error the set-point minus TCP)."""
     parts = [obs["p"], obs["proprio"]] if "proprio" in obs else [obs["p"]]
     return (P_SCALE * np.concatenate(parts)).astype(np.float32)
 
 
 def _p_size(env: GraspLiftEnv) -> int:
-    return 3 + (2 if env.unwrapped.config.proprioception else 0)
+    proprio = env.unwrapped.observation_space.spaces.get("proprio")
+    return 3 + (proprio.shape[0] if proprio is not None else 0)
 
 
 class LatentObservation(gym.Wrapper):
@@ -137,12 +139,14 @@ class StateObservation(gym.Wrapper):
     """The privileged reference vector (see the module docstring), read from the simulator."""
 
     SIZE = 3 + 4 + 3 + 1 + 6 + 8 + 2 + 3
+    """With TaskConfig.setpoint_error, 3 more (the tracking error, in proprio)."""
 
     def __init__(self, env: GraspLiftEnv):
         super().__init__(env)
         if not env.unwrapped.config.proprioception:
             raise ValueError("the state variant needs TaskConfig.proprioception=True")
-        self.observation_space = spaces.Box(-np.inf, np.inf, (self.SIZE,), dtype=np.float32)
+        size = self.SIZE + (3 if env.unwrapped.config.setpoint_error else 0)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
         self._static = None
         self._previous_p = None
 

@@ -29,8 +29,9 @@ Success and failure (`info["failure"]`, None while running or on success)
 Observation (Dict)
     p (3): object position minus TCP position (world frame, m); e (8): normalized physics context in
     `physics.PARAM_NAMES` order, constant in an episode; proprio (2, only with `proprioception=True`): finger gap (m)
-    and TCP height (m). The one-shot snapshot (RGB, depth, target mask, camera intrinsics and pose) is rendered once at
-    reset and returned as `info["snapshot"]` of reset, never again.
+    and TCP height (m), with `setpoint_error=True` (5) also the set-point minus the TCP position (m). The one-shot
+    snapshot (RGB, depth, target mask, camera intrinsics and pose) is rendered once at reset and returned as
+    `info["snapshot"]` of reset, never again.
 
 Action (Box [-1, 1]^4, or ^5 with action_mode="pos_yaw")
     TCP displacement in the world frame, scaled to at most `max_displacement` per step, interpolated over the step;
@@ -165,6 +166,9 @@ class TaskConfig:
     """Number of distractor objects."""
     proprioception: bool = False
     """Add finger gap and TCP height to the observation (off in the paper-faithful variants)."""
+    setpoint_error: bool = False
+    """With proprioception, also the arm's tracking error, set-point minus TCP (3, m): ~0 in free motion, up to
+    SETPOINT_LEAD when the gripper pushes against the table or the object (what joint effort tells a real arm)."""
     snapshot: bool = True
     """Render the one-shot snapshot at reset."""
     sleep: bool = True
@@ -178,6 +182,8 @@ class TaskConfig:
             raise ValueError(f"horizon must be an integer in [1, 10000], got {self.horizon!r}")
         if self.action_mode not in ("pos", "pos_yaw"):
             raise ValueError(f"action_mode must be 'pos' or 'pos_yaw', got {self.action_mode!r}")
+        if self.setpoint_error and not self.proprioception:
+            raise ValueError("setpoint_error=True needs proprioception=True (it extends the proprio entry)")
         if self.reward_mode not in ("dense", "sparse"):
             raise ValueError(f"reward_mode must be 'dense' or 'sparse', got {self.reward_mode!r}")
         if not 0 < self.max_displacement <= 0.1:
@@ -245,7 +251,7 @@ class GraspLiftEnv(gym.Env):
             "e": spaces.Box(-1.0, 1.0, (len(phys.PARAM_NAMES),), dtype=np.float32),
         }
         if config.proprioception:
-            obs["proprio"] = spaces.Box(-np.inf, np.inf, (2,), dtype=np.float32)
+            obs["proprio"] = spaces.Box(-np.inf, np.inf, (5 if config.setpoint_error else 2,), dtype=np.float32)
         self.observation_space = spaces.Dict(obs)
 
         self._base_seed: int | None = None
@@ -579,7 +585,10 @@ class GraspLiftEnv(gym.Env):
     def _observation(self, state: dict) -> dict[str, np.ndarray]:
         obs = {"p": state["p"], "e": self.e.copy()}
         if self.config.proprioception:
-            obs["proprio"] = np.array([state["gap"], state["tcp_z"]], dtype=np.float32)
+            proprio = [state["gap"], state["tcp_z"]]
+            if self.config.setpoint_error:
+                proprio += (self._setpoint[:3] - self.data.qpos[self._arm_slice][:3]).tolist()
+            obs["proprio"] = np.array(proprio, dtype=np.float32)
         return obs
 
     def _info(self, state: dict, terms, reset: bool = False) -> dict:
