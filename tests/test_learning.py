@@ -168,6 +168,39 @@ def test_e_scale_reaches_actor_and_critics_and_survives_save_and_load(tmp_path, 
                            atol=1e-6)
 
 
+def test_visual_update_trains_one_shared_cnn_through_the_critic_loss(tmp_path):
+    from stable_baselines3.common.logger import configure
+
+    from adaptgrasp.learning.visual import SnapshotSAC
+
+    out = tmp_path / "run"
+    train(out, TrainConfig(variant="visual", total_steps=200, **{**TINY, "learning_starts": 50}), progress=False)
+    model = restore(latest_checkpoint(out))
+    assert isinstance(model, SnapshotSAC) and isinstance(load_policy(out), SnapshotSAC)
+    encoder = model.critic.features_extractor
+    assert model.actor.features_extractor is encoder and model.critic_target.features_extractor is not encoder
+    cnn = {id(p) for p in encoder.parameters()}
+    assert not cnn & {id(p) for group in model.actor.optimizer.param_groups for p in group["params"]}
+    assert cnn <= {id(p) for group in model.critic.optimizer.param_groups for p in group["params"]}
+
+    # the update's hand-made forward pass is the policy's own: same [0, 1] image scaling, same action
+    sample = model.replay_buffer.sample(4)
+    obs = {k: v.numpy() for k, v in sample.observations.items()}
+    with torch.no_grad():
+        v = encoder.encode(sample.observations["image"].float() / 255.0)
+        latent = model.actor.latent_pi(encoder.join(v, sample.observations["p"]))
+        by_hand = torch.tanh(model.actor.mu(latent)).numpy()
+    assert np.allclose(model.predict(obs, deterministic=True)[0], by_hand, atol=1e-5)
+
+    modules = {"cnn": encoder.cnn, "target cnn": model.critic_target.features_extractor.cnn,
+               "actor": model.actor.latent_pi}
+    before = {k: [p.detach().clone() for p in m.parameters()] for k, m in modules.items()}
+    model.set_logger(configure(None, []))
+    model.train(gradient_steps=3, batch_size=16)
+    for key, module in modules.items():  # the target CNN follows by Polyak averaging
+        assert all(not torch.equal(a, b) for a, b in zip(before[key], module.parameters())), key
+
+
 def _space(size=8):
     return spaces.Dict({"image": spaces.Box(0, 255, (4, size, size), np.uint8),
                         "p": spaces.Box(-np.inf, np.inf, (3,), np.float32)})

@@ -1,7 +1,8 @@
 """Learning benchmarks: `adaptgrasp bench observability` and `adaptgrasp bench sac`.
 
 `bench sac`: milliseconds per SAC update (SB3, batch 256, 256 x 256, the latent_env observation size) with the
-default and the fused Adam, on 2 and on 1 torch threads; the learner bounds training speed on a CPU.
+default and the fused Adam, on 2 and on 1 torch threads; the learner bounds training speed on a CPU. Also the
+visual variant's update, SB3's (separate actor and critic CNNs) against `SnapshotSAC`'s (one CNN).
 
 `bench observability`: can any policy of an observation act like the oracle? Behaviour cloning says.
 
@@ -73,31 +74,47 @@ def run(grammar_dir, episodes: int = 400, rollouts: int = 60, steps: int = 3000,
     return result
 
 
-def _spaces_only_env(obs_dim: int, act_dim: int):
+def _spaces_only_env(observation_space, act_dim: int):
     """The smallest gymnasium env SB3 accepts: SAC updates read the replay buffer, never the env."""
     import gymnasium as gym
     from gymnasium import spaces
 
     class SpacesOnly(gym.Env):
-        observation_space = spaces.Box(-1.0, 1.0, (obs_dim,), np.float32)
         action_space = spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
 
+        def __init__(self):
+            self.observation_space = observation_space
+
         def reset(self, seed=None, options=None):
-            return np.zeros(obs_dim, np.float32), {}
+            return self.observation_space.sample(), {}
 
         def step(self, action):
-            return np.zeros(obs_dim, np.float32), 0.0, False, False, {}
+            return self.observation_space.sample(), 0.0, False, False, {}
 
     return SpacesOnly()
 
 
-def sac_updates(repeats: int = 5, updates: int = 80, obs_dim: int = 45, seed: int = 0) -> dict:
-    """Median ms per SAC update for each (optimizer, threads) setting, on a full synthetic replay buffer."""
+def _time_updates(model, repeats: int, updates: int) -> float:
+    """Median ms per update over `repeats` calls of `updates` updates each, after a warm-up."""
     import time
 
-    import torch
-    from stable_baselines3 import SAC
     from stable_baselines3.common.logger import configure
+
+    model.set_logger(configure(None, []))
+    model.train(gradient_steps=2, batch_size=256)  # warm-up
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        model.train(gradient_steps=updates, batch_size=256)
+        times.append((time.perf_counter() - start) / updates * 1e3)
+    return round(float(np.median(times)), 2)
+
+
+def sac_updates(repeats: int = 5, updates: int = 80, obs_dim: int = 45, seed: int = 0) -> dict:
+    """Median ms per SAC update for each (optimizer, threads) setting, on a full synthetic replay buffer."""
+    import torch
+    from gymnasium import spaces
+    from stable_baselines3 import SAC
 
     from adaptgrasp.sim.bench import machine
 
@@ -111,21 +128,49 @@ def sac_updates(repeats: int = 5, updates: int = 80, obs_dim: int = 45, seed: in
         for name, optimizer_kwargs, threads in (("adam", {}, 2), ("fused_adam", {"fused": True}, 2),
                                                 ("fused_adam", {"fused": True}, 1)):
             torch.set_num_threads(threads)
-            model = SAC("MlpPolicy", _spaces_only_env(obs_dim, 4), batch_size=256, buffer_size=10_000,
+            space = spaces.Box(-1.0, 1.0, (obs_dim,), np.float32)
+            model = SAC("MlpPolicy", _spaces_only_env(space, 4), batch_size=256, buffer_size=10_000,
                         learning_starts=0, gamma=0.8, tau=0.01, ent_coef="auto", device="cpu", seed=seed,
                         policy_kwargs={"net_arch": [256, 256], "optimizer_kwargs": optimizer_kwargs})
-            model.set_logger(configure(None, []))
             buffer = model.replay_buffer
             for _ in range(2_000):
                 buffer.add(rng.uniform(-1, 1, (1, obs_dim)), rng.uniform(-1, 1, (1, obs_dim)),
                            rng.uniform(-1, 1, (1, 4)), rng.normal(size=1), np.array([False]), [{}])
-            model.train(gradient_steps=10, batch_size=256)  # warm-up
-            times = []
-            for _ in range(repeats):
-                start = time.perf_counter()
-                model.train(gradient_steps=updates, batch_size=256)
-                times.append((time.perf_counter() - start) / updates * 1e3)
-            result["ms_per_update"][f"{name}_threads{threads}"] = round(float(np.median(times)), 2)
+            result["ms_per_update"][f"{name}_threads{threads}"] = _time_updates(model, repeats, updates)
+        torch.set_num_threads(2)
+        result["visual"] = visual_updates(repeats, max(1, updates // 8), seed)
     finally:
         torch.set_num_threads(threads_before)
+    return result
+
+
+def visual_updates(repeats: int, updates: int, seed: int = 0) -> dict:
+    """ms per update of the visual variant (64 x 64 RGB-D snapshot, fused Adam): SB3's SAC with its separate actor
+    and critic CNNs against `SnapshotSAC` (one CNN, trained by the critic loss), on the same replay contents."""
+    from gymnasium import spaces
+    from stable_baselines3 import SAC
+
+    from adaptgrasp.learning.variants import IMAGE_SIZE
+    from adaptgrasp.learning.visual import SnapshotCNN, SnapshotReplayBuffer, SnapshotSAC, SnapshotSACPolicy
+
+    space = spaces.Dict({"image": spaces.Box(0, 255, (4, IMAGE_SIZE, IMAGE_SIZE), np.uint8),
+                         "p": spaces.Box(-np.inf, np.inf, (5,), np.float32)})
+    rng = np.random.default_rng(seed)
+    episodes = [rng.integers(0, 256, (1, 4, IMAGE_SIZE, IMAGE_SIZE), dtype=np.uint8) for _ in range(80)]
+    result = {"image": [4, IMAGE_SIZE, IMAGE_SIZE], "torch_threads": 2, "updates_per_repeat": updates,
+              "ms_per_update": {}}
+    for name, learner, policy in (("sb3_sac_separate_cnns", SAC, "MultiInputPolicy"),
+                                  ("snapshot_sac_one_cnn", SnapshotSAC, SnapshotSACPolicy)):
+        model = learner(policy, _spaces_only_env(space, 4), batch_size=256, buffer_size=10_000, learning_starts=0,
+                        gamma=0.8, tau=0.01, ent_coef="auto", device="cpu", seed=seed,
+                        replay_buffer_class=SnapshotReplayBuffer,
+                        policy_kwargs={"net_arch": [256, 256], "optimizer_kwargs": {"fused": True},
+                                       "features_extractor_class": SnapshotCNN,
+                                       "features_extractor_kwargs": {"features_dim": 32}})
+        for i in range(2_000):  # 80 episodes of 25 transitions
+            obs = {"image": episodes[i // 25], "p": rng.uniform(-1, 1, (1, 5)).astype(np.float32)}
+            nxt = {"image": episodes[i // 25], "p": rng.uniform(-1, 1, (1, 5)).astype(np.float32)}
+            model.replay_buffer.add(obs, nxt, rng.uniform(-1, 1, (1, 4)), rng.normal(size=1),
+                                    np.array([i % 25 == 24]), [{}])
+        result["ms_per_update"][name] = _time_updates(model, repeats, updates)
     return result

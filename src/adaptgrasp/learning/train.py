@@ -64,9 +64,11 @@ def build_model(config: TrainConfig, env):
     # fused Adam: the same update, ~10 % less time per SAC step on 2 cores (measured against the default)
     policy_kwargs: dict = {"net_arch": list(config.net_arch), "optimizer_kwargs": {"fused": True}}
     extra: dict = {}
+    learner, policy = SAC, "MlpPolicy"
     if config.variant == "visual":
-        from adaptgrasp.learning.visual import SnapshotCNN, SnapshotReplayBuffer
+        from adaptgrasp.learning.visual import SnapshotCNN, SnapshotReplayBuffer, SnapshotSAC, SnapshotSACPolicy
 
+        learner, policy = SnapshotSAC, SnapshotSACPolicy
         policy_kwargs.update(features_extractor_class=SnapshotCNN,
                              features_extractor_kwargs={"features_dim": config.visual_features})
         extra["replay_buffer_class"] = SnapshotReplayBuffer
@@ -76,7 +78,7 @@ def build_model(config: TrainConfig, env):
 
         policy_kwargs.update(features_extractor_class=ScaledContext,
                              features_extractor_kwargs={"e_dims": len(PARAM_NAMES), "e_scale": config.e_scale})
-    return SAC("MultiInputPolicy" if config.variant == "visual" else "MlpPolicy", env,
+    return learner(policy, env,
                learning_rate=config.learning_rate, buffer_size=config.buffer_size,
                learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
                gamma=config.gamma, n_steps=config.n_steps, train_freq=1, gradient_steps=config.gradient_steps,
@@ -364,7 +366,25 @@ def _load(path, env=None):
 
     from stable_baselines3 import SAC
 
+    learner = SAC
+    if _policy_class_name(path) == "SnapshotSACPolicy":
+        from adaptgrasp.learning.visual import SnapshotSAC
+
+        learner = SnapshotSAC  # the visual variant's own update; SAC.load would train it with SB3's
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored")
-        return SAC.load(path, env=env, device="cpu")
+        return learner.load(path, env=env, device="cpu")
+
+
+def _policy_class_name(path) -> str:
+    """The class name of the policy a saved SB3 model holds (read from its zip, without unpickling it)."""
+    import base64
+    import pickletools
+    import zipfile
+
+    with zipfile.ZipFile(path) as archive:
+        entry = json.loads(archive.read("data"))["policy_class"]
+    pickled = base64.b64decode(entry[":serialized:"])
+    strings = [arg for op, arg, _ in pickletools.genops(pickled) if isinstance(arg, str)]
+    return strings[-1] if strings else ""
 

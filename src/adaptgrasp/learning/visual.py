@@ -1,9 +1,15 @@
-"""The visual variant's pieces: a small CNN over the one-shot RGB-D snapshot (v_0), and a replay buffer that keeps
-one snapshot per episode instead of one per transition.
+"""The visual variant's pieces: a small CNN over the one-shot RGB-D snapshot (v_0), a replay buffer that keeps
+one snapshot per episode instead of one per transition, and the SAC that trains the CNN through the critic loss.
 
 Memory: a transition of the visual variant is ~30 bytes of vectors plus a 16 KB image; storing the image per
 transition (twice, obs and next obs) would take ~16 GB at 500k transitions. The snapshot is constant within an
 episode, so the buffer stores it once per episode and each transition keeps the episode's slot number.
+
+Compute: SB3's SAC with separate actor and critic extractors runs the CNN five times per update (actor on obs and
+next obs, critic on obs twice, target critic on next obs) and back-propagates three of them. `SnapshotSAC` runs
+one CNN (shared by actor and critic, trained by the critic loss only, as the paper's v_0 and as in SAC-AE / DrQ)
+once with its gradient and the target CNN once: the snapshot of a transition's next observation is its
+observation's snapshot, and the actor sees the CNN's output detached. `adaptgrasp bench sac` measures both.
 """
 
 from __future__ import annotations
@@ -11,10 +17,15 @@ from __future__ import annotations
 import numpy as np
 import torch
 from gymnasium import spaces
+from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import DictReplayBuffer
+from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
+from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, MultiInputPolicy
 from torch import nn
+from torch.nn import functional as F
 
 
 class SnapshotCNN(BaseFeaturesExtractor):
@@ -35,8 +46,16 @@ class SnapshotCNN(BaseFeaturesExtractor):
             flat = self.cnn(torch.zeros(1, channels, size, size)).shape[1]
         self.head = nn.Sequential(nn.Linear(flat, features_dim), nn.LayerNorm(features_dim), nn.Tanh())
 
+    def encode(self, image: torch.Tensor) -> torch.Tensor:
+        """v_0 of a batch of images (already scaled to [0, 1])."""
+        return self.head(self.cnn(image.float()))
+
+    @staticmethod
+    def join(v: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
+        return torch.cat([v, p.float()], dim=1)
+
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
-        return torch.cat([self.head(self.cnn(observations["image"].float())), observations["p"].float()], dim=1)
+        return self.join(self.encode(observations["image"]), observations["p"])
 
 
 class SnapshotReplayBuffer(DictReplayBuffer):
@@ -113,3 +132,98 @@ class SnapshotReplayBuffer(DictReplayBuffer):
                                 * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
             rewards=self.to_torch(self.rewards[batch_inds, env_indices].reshape(-1, 1)),
         )
+
+
+class SnapshotSACPolicy(MultiInputPolicy):
+    """SAC's policy with one snapshot CNN shared by actor and critic, optimized with the critic (SB3's sharing
+    optimizes it with the actor); the target critic keeps its own, Polyak-averaged copy."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs["share_features_extractor"] = True
+        super().__init__(*args, **kwargs)
+
+    def _build(self, lr_schedule) -> None:
+        super()._build(lr_schedule)
+        encoder = {id(p) for p in self.actor.features_extractor.parameters()}
+        self.actor.optimizer = self.optimizer_class([p for p in self.actor.parameters() if id(p) not in encoder],
+                                                    lr=lr_schedule(1), **self.optimizer_kwargs)
+        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1),
+                                                     **self.optimizer_kwargs)
+
+
+class SnapshotSAC(SAC):
+    """SAC whose update runs the snapshot CNN once with its gradient (critic loss) and the target CNN once.
+
+    Same losses as SB3's `SAC.train` (one-step targets, automatic entropy); the actor and the actor loss's Q read
+    the CNN output of this update's critic step, detached."""
+
+    def _pi(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(action, log-probability) of the actor's squashed Gaussian on given features."""
+        latent = self.actor.latent_pi(features)
+        log_std = torch.clamp(self.actor.log_std(latent), LOG_STD_MIN, LOG_STD_MAX)
+        actions, log_prob = self.actor.action_dist.log_prob_from_params(self.actor.mu(latent), log_std)
+        return actions, log_prob.reshape(-1, 1)
+
+    @staticmethod
+    def _q(critic, features: torch.Tensor, actions: torch.Tensor) -> list[torch.Tensor]:
+        x = torch.cat([features, actions], dim=1)
+        return [q(x) for q in critic.q_networks]
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)
+        encoder, target_encoder = self.critic.features_extractor, self.critic_target.features_extractor
+        ent_coef_losses, ent_coefs, actor_losses, critic_losses = [], [], [], []
+        for gradient_step in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            obs = preprocess_obs(data.observations, self.observation_space, self.policy.normalize_images)
+            image = obs["image"]  # also the next observation's image: one snapshot per episode
+            p, next_p = obs["p"], data.next_observations["p"]
+            v = encoder.encode(image)
+            v_fixed = v.detach()
+
+            actions_pi, log_prob = self._pi(encoder.join(v_fixed, p))
+            if self.ent_coef_optimizer is not None:
+                ent_coef = torch.exp(self.log_ent_coef.detach())
+                ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+                ent_coef_losses.append(ent_coef_loss.item())
+                self.ent_coef_optimizer.zero_grad()
+                ent_coef_loss.backward()
+                self.ent_coef_optimizer.step()
+            else:
+                ent_coef = self.ent_coef_tensor
+            ent_coefs.append(ent_coef.item())
+
+            with torch.no_grad():
+                next_actions, next_log_prob = self._pi(encoder.join(v_fixed, next_p))
+                next_features = target_encoder.join(target_encoder.encode(image), next_p)
+                next_q = torch.min(torch.cat(self._q(self.critic_target, next_features, next_actions), dim=1),
+                                   dim=1, keepdim=True).values
+                target_q = data.rewards + (1 - data.dones) * self.gamma * (next_q - ent_coef * next_log_prob)
+
+            current_q = self._q(self.critic, encoder.join(v, p), data.actions)
+            critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
+            critic_losses.append(critic_loss.item())
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+
+            q_pi = torch.cat(self._q(self.critic, encoder.join(v_fixed, p), actions_pi), dim=1)
+            actor_loss = (ent_coef * log_prob - torch.min(q_pi, dim=1, keepdim=True).values).mean()
+            actor_losses.append(actor_loss.item())
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+
+            if gradient_step % self.target_update_interval == 0:
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/ent_coef", np.mean(ent_coefs))
+        self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+        if ent_coef_losses:
+            self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
