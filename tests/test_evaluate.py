@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 
 from adaptgrasp.evaluation.evaluate import (
+    STALL_TOLERANCE,
     ContextShift,
     EvalSpec,
+    _tail_motion,
     evaluate_run,
     parse_physics,
     read_records,
@@ -72,7 +74,18 @@ def test_always_open_policy_scores_zero_as_no_grasp():
     records = run_episodes(AlwaysOpen(), _env(spec), spec)
     assert len(records) == 4
     assert all(not r["success"] and r["failure"] == "no_grasp" for r in records)
-    assert summarize(records, spec)["success_rate"] == 0.0
+    summary = summarize(records, spec)
+    assert summary["success_rate"] == 0.0
+    # it never moves, so every episode ends on an (all but) unchanging observation: stalled
+    assert all(r["tail_motion"] < STALL_TOLERANCE for r in records)
+    assert summary["stalled_rate"] == 1.0 and summary["stalled_failures"] == {"no_grasp": 4}
+
+
+def test_tail_motion_is_the_largest_deviation_from_the_final_observation():
+    a, b = np.zeros(3), np.ones(3)
+    assert _tail_motion([a, b, b]) == 1.0
+    assert _tail_motion([b, b + 1e-3, b]) == pytest.approx(1e-3)
+    assert _tail_motion([{"image": 1, "p": a}, {"image": 2, "p": a}]) == 0.0  # the snapshot does not count
 
 
 def test_evaluation_is_deterministic_and_records_round_trip(tmp_path):
@@ -80,6 +93,7 @@ def test_evaluation_is_deterministic_and_records_round_trip(tmp_path):
     first = run_episodes(Seeded(), _env(spec), spec)
     again = run_episodes(Seeded(), _env(spec), spec)
     assert first == again and len(first) == 6
+    assert all(r["tail_motion"] > STALL_TOLERANCE for r in first)  # it keeps moving
     assert [r["seed"] for r in first] == [5, 6, 7, 5, 6, 7]  # every cell sees the same episodes
     assert [r["physics"]["mu_obj"] for r in first] == [0.3] * 3 + [1.0] * 3
     assert any(r["e"] != r["e_observed"] for r in first)  # the policy saw noisy e; the record keeps the true one

@@ -11,9 +11,10 @@ Shift axes (all in `EvalSpec`, each validated before any episode runs):
 - clutter: k distractor objects.
 
 Output folder: episodes.jsonl (one record per episode: cell, seed, success, return, length, failure class, physics,
-true and observed e, saturation, object, gripper, camera) and summary.json (per cell: success with a bootstrap 95 %
-interval, failure rates, mean return; and which e entries saturated, since beyond the normalization ranges e is
-clipped at +-1 and the policy cannot tell further shifts apart).
+true and observed e, saturation, object, gripper, camera, and how far its last observations moved) and
+summary.json (per cell: success with a bootstrap 95 % interval, failure rates, mean return; which e entries
+saturated, since beyond the normalization ranges e is clipped at +-1 and the policy cannot tell further shifts
+apart; and the rate of failures that ended stalled, the policy repeating one action on an unchanging observation).
 """
 
 from __future__ import annotations
@@ -249,6 +250,25 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+STALLED_STEPS = 10
+STALL_TOLERANCE = 0.02
+"""A failed episode ended stalled when none of its last STALLED_STEPS observations differs from the final one by more
+than this in any entry (policy-input units: 0.02 of p_t is 2 mm). Measured on the 300k latent_env policy: stalled
+failures (a held object pressed onto the table until time ran out) move 0.0004-0.014, moving episodes 0.7-1.5."""
+
+
+def _tail_motion(observations: list) -> float:
+    """The largest deviation of the last observations from the final one: a deterministic policy whose observation
+    stops changing repeats its action and stays put. Dict observations compare their vector entries (the visual
+    snapshot is constant anyway)."""
+    def vector(o):
+        return np.concatenate([np.ravel(v) for k, v in sorted(o.items()) if k != "image"]) if isinstance(o, dict) \
+            else np.ravel(o)
+
+    last = vector(observations[-1])
+    return float(max(np.abs(vector(o) - last).max() for o in observations))
+
+
 def run_episodes(policy, env, spec: EvalSpec, progress: bool = False) -> list[dict]:
     """Every cell's episodes with the deterministic policy; one record per episode."""
     from tqdm import tqdm
@@ -262,16 +282,18 @@ def run_episodes(policy, env, spec: EvalSpec, progress: bool = False) -> list[di
             obs, info = env.reset(seed=seed, options={"physics": forced} if forced else None)
             first = info
             saturated = [name for name, flag in env.unwrapped.e_saturated.items() if flag]
-            total, length, done = 0.0, 0, False
+            total, length, done, seen = 0.0, 0, False, [obs]
             while not done:
                 action, _ = policy.predict(obs, deterministic=True)
                 obs, reward, terminated, truncated, info = env.step(action)
                 total += float(reward)
                 length += 1
                 done = terminated or truncated
+                seen.append(obs)
             records.append({
                 "cell": c, "cell_physics": forced, "seed": seed, "success": bool(info["success"]),
                 "return": round(total, 4), "length": length, "failure": info["failure"] or "none",
+                "tail_motion": round(_tail_motion(seen[-STALLED_STEPS - 1:]), 6),
                 "physics": first["physics"], "e": [round(float(v), 5) for v in first["e_true"]],
                 "e_observed": [round(float(v), 5) for v in first["e"]],
                 "e_saturated": saturated, "object_id": first["object_id"],
@@ -298,8 +320,13 @@ def summarize(records: list[dict], spec: EvalSpec) -> dict:
                       "e_saturated_fraction": float(np.mean([bool(r["e_saturated"]) for r in rows]))})
     saturated = sorted({name for r in records for name in r["e_saturated"]})
     success = [float(r["success"]) for r in records]
+    stalled = [r for r in records if not r["success"] and r["length"] > STALLED_STEPS
+               and r.get("tail_motion", math.inf) < STALL_TOLERANCE]
     summary = {"spec": dataclasses.asdict(spec), "episodes": len(records),
                "success_rate": float(np.mean(success)), "success_ci95": list(bootstrap_ci(success)),
+               "stalled_rate": len(stalled) / len(records),
+               "stalled_failures": {k: sum(r["failure"] == k for r in stalled)
+                                    for k in sorted({r["failure"] for r in stalled})},
                "cells": cells, "e_saturated_parameters": saturated}
     if saturated:
         summary["note"] = (f"e saturated at +-1 for {saturated} in some episodes: those physics lie beyond the "
