@@ -49,7 +49,7 @@ PRESETS = {
         description="latent_env and latent x 3 seeds at 100k steps each, two runs side by side (~33 min a pair at "
                     "the measured ~51 steps/s each, ~1.7 h for the six, plus ~26 min for the grammar fit when it is "
                     "missing: ~2.1 h here, estimated); visual only on request (--variants visual): its CNN makes an "
-                    "update ~27x dearer (656 ms), ~9 h for 100k steps on this CPU (estimated)",
+                    "update ~11x dearer (238 ms with SnapshotSAC), ~3.5 h for 100k steps on this CPU (estimated)",
     ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
