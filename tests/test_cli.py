@@ -53,3 +53,18 @@ def test_demo_writes_table_video_and_sheet(tmp_path, capsys):
     # a second run never overwrites the first
     assert main(["demo", "--episodes", "1", "--video-episodes", "0", "--sheet-episodes", "0", "--out", str(tmp_path)]) == 0
     assert len(list(tmp_path.iterdir())) == 2
+
+
+@pytest.mark.parametrize("variant, e_scale", [("latent_env", 0.25), ("latent", 1.0), ("visual", 1.0), ("state", 1.0)])
+def test_train_command_takes_every_variant_with_its_own_e_scale_default(variant, e_scale):
+    import tyro
+
+    from adaptgrasp.cli import Train
+
+    config = tyro.cli(Train, args=["--out", "x", "--variant", variant]).config
+    assert config.variant == variant and config.e_scale == e_scale and config.label == variant
+
+
+def test_train_command_refuses_e_scale_off_latent_env(capsys):
+    assert main(["train", "--out", "x", "--variant", "latent", "--e-scale", "0.25"]) == 2
+    assert "train.e_scale" in capsys.readouterr().err  # tyro wraps the rest of the message to the terminal

@@ -161,6 +161,15 @@ class Grammar:
     options: tyro.conf.OmitArgPrefixes[GrammarFit] = field(default_factory=GrammarFit)
 
 
+def _unresolved_train_config() -> TrainConfig:
+    """The command line's default TrainConfig with e_scale left unset: tyro takes its defaults from this instance, and
+    a resolved e_scale (latent_env's 0.25) would be refused by `--variant latent|visual|state`. Unset, the variant
+    given on the command line picks its own default when tyro builds the config."""
+    config = TrainConfig()
+    object.__setattr__(config, "e_scale", None)
+    return config
+
+
 @dataclass
 class Train:
     """Soft Actor-Critic on one observation variant (`--variant latent_env|latent|visual|state`): progress bar,
@@ -168,7 +177,7 @@ class Train:
 
     out: str
     """Run folder (a new one; an existing run is continued only with --resume)."""
-    config: tyro.conf.OmitArgPrefixes[TrainConfig] = field(default_factory=TrainConfig)
+    config: tyro.conf.OmitArgPrefixes[TrainConfig] = field(default_factory=_unresolved_train_config)
     resume: bool = False
     """Continue the run in --out from its latest checkpoint (same options required)."""
     threads: int = 2
