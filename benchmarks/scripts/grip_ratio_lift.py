@@ -18,6 +18,7 @@ from adaptgrasp.learning.config import TrainConfig
 from adaptgrasp.learning.train import load_policy
 from adaptgrasp.learning.variants import make_variant_env
 from adaptgrasp.sim.bench import machine
+from adaptgrasp.sim.scripted import grip_ratio
 
 BINS = ((0, 3), (3, 5), (5, 8), (8, 12), (12, float("inf")))
 
@@ -38,9 +39,7 @@ def main() -> None:
     rows = []
     for i in range(args.episodes):
         obs, info = env.reset(seed=5_000_000 + i)
-        p = info["physics"]
-        ratio = (p["mu_obj"] + p["mu_gripper"]) * base.gripper.grip_force / (
-            base.target.nominal_mass * p["mass_scale"] * abs(p["gravity_z"]))
+        ratio = grip_ratio(info["physics"], base.target.nominal_mass, base.gripper.grip_force)
         held, lifts, done = False, [], False
         while not done:
             action, _ = policy.predict(obs, deterministic=True)

@@ -39,6 +39,13 @@ class ScriptedSettings:
     """Gripper command while closed."""
 
 
+def grip_ratio(params: dict, nominal_mass: float, grip_force: float) -> float:
+    """R = 2 mu_pair F / (m |g|): the friction budget of a two-finger hold over the object's weight (R = 1: a static
+    hold only); mu_pair is the mean of object and pad friction."""
+    mu_pair = (params["mu_obj"] + params["mu_gripper"]) / 2.0
+    return 2.0 * mu_pair * grip_force / (nominal_mass * params["mass_scale"] * abs(params["gravity_z"]))
+
+
 class ScriptedController:
     """Acts on a GraspLiftEnv (unwrapped) using its privileged state; call reset() after each env.reset()."""
 
@@ -58,11 +65,7 @@ class ScriptedController:
         # Decode e (what a policy observes) back to physical units; saturated entries decode to the range edge.
         lows, highs = ranges.lows(), ranges.highs()
         values = lows + (np.asarray(env.e, dtype=np.float64) + 1.0) / 2.0 * (highs - lows)
-        params = dict(zip(phys.PARAM_NAMES, values))
-        mu_pair = (params["mu_obj"] + params["mu_gripper"]) / 2.0
-        mass = env.target.nominal_mass * params["mass_scale"]
-        g = abs(params["gravity_z"])
-        ratio = 2.0 * mu_pair * env.gripper.grip_force / (mass * g)
+        ratio = grip_ratio(dict(zip(phys.PARAM_NAMES, values)), env.target.nominal_mass, env.gripper.grip_force)
         # Lift speed grows linearly from the minimum at R = 1 (static hold only) to full speed at FULL_SPEED_GRIP_RATIO.
         return float(np.clip((ratio - 1.0) / (FULL_SPEED_GRIP_RATIO - 1.0), MIN_LIFT_SPEED, 1.0))
 
