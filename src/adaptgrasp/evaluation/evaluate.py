@@ -24,6 +24,7 @@ import itertools
 import json
 import math
 import os
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -282,7 +283,8 @@ def run_episodes(policy, env, spec: EvalSpec, progress: bool = False) -> list[di
             obs, info = env.reset(seed=seed, options={"physics": forced} if forced else None)
             first = info
             saturated = [name for name, flag in env.unwrapped.e_saturated.items() if flag]
-            total, length, done, seen = 0.0, 0, False, [obs]
+            total, length, done = 0.0, 0, False
+            seen = deque([obs], maxlen=STALLED_STEPS + 1)  # only the tail is judged
             while not done:
                 action, _ = policy.predict(obs, deterministic=True)
                 obs, reward, terminated, truncated, info = env.step(action)
@@ -293,7 +295,7 @@ def run_episodes(policy, env, spec: EvalSpec, progress: bool = False) -> list[di
             records.append({
                 "cell": c, "cell_physics": forced, "seed": seed, "success": bool(info["success"]),
                 "return": round(total, 4), "length": length, "failure": info["failure"] or "none",
-                "tail_motion": round(_tail_motion(seen[-STALLED_STEPS - 1:]), 6),
+                "tail_motion": round(_tail_motion(list(seen)), 6),
                 "physics": first["physics"], "e": [round(float(v), 5) for v in first["e_true"]],
                 "e_observed": [round(float(v), 5) for v in first["e"]],
                 "e_saturated": saturated, "object_id": first["object_id"],
