@@ -31,3 +31,51 @@ def test_failure_breakdown_rates_by_family_and_physics_quartile(tmp_path):
     bad = subprocess.run([sys.executable, str(SCRIPTS / "failure_breakdown.py"), str(tmp_path)],
                          capture_output=True, text=True)
     assert bad.returncode != 0 and "not an `adaptgrasp eval` folder" in bad.stderr
+
+
+def _script(name, *args, check=True):
+    return subprocess.run([sys.executable, str(SCRIPTS / name), *map(str, args)], check=check,
+                          capture_output=True, text=True)
+
+
+def test_sustained_threshold_odds_are_certain_at_the_extremes():
+    out = _script("sustained_threshold_odds.py", "--p", 1.0, 0.5, "--steps", 20000, "--sustain", 5000,
+                  "--trials", 3).stdout
+    rows = {r["p"]: r["P(N_tau exists), W=5000"] for r in json.loads(out)["rows"]}
+    assert rows == {1.0: 1.0, 0.5: 0.0}
+    bad = _script("sustained_threshold_odds.py", "--p", 1.5, check=False)
+    assert bad.returncode != 0 and "--p values" in bad.stderr
+
+
+def test_oracle_ceiling_replays_the_study_episodes_and_skips_observation_shifts(tmp_path):
+    from adaptgrasp.evaluation.evaluate import EVAL_SEED
+    from adaptgrasp.learning.config import TrainConfig
+    from adaptgrasp.sim.scripted import ScriptedController
+    from adaptgrasp.sim.task import GraspLiftEnv
+
+    run = tmp_path / "runs" / "latent_env_seed0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps(TrainConfig().to_dict()))
+    study = tmp_path / "study.toml"
+    study.write_text(f'out = "{tmp_path / "study"}"\nruns = ["{run}"]\n'
+                     '[[eval]]\nname = "grid"\nsweep = ["mass_scale=0.6,1.6"]\nepisodes = 3\n'
+                     '[[eval]]\nname = "noisy_e"\ne_noise = 0.1\nepisodes = 2\n')
+    result = json.loads(_script("oracle_ceiling.py", study).stdout)
+    grid, noisy = result["evaluations"]
+    assert noisy["name"] == "noisy_e" and "e_noise" in noisy["skipped"]
+    env = GraspLiftEnv(TrainConfig().task.task_config())
+    for cell, mass in zip(grid["cells"], (0.6, 1.6)):
+        assert cell["physics"] == {"mass_scale": mass} and cell["policy_mean"] is None
+        for mode in ("fixed", "adaptive"):
+            controller, wins = ScriptedController(mode), 0
+            for seed in range(EVAL_SEED, EVAL_SEED + 3):  # EvalSpec's default seed set
+                env.reset(seed=seed, options={"physics": {"mass_scale": mass}})
+                controller.reset(env)
+                done = False
+                while not done:
+                    _, _, terminated, truncated, info = env.step(controller.act(env))
+                    done = terminated or truncated
+                wins += info["success"]
+            assert cell[f"oracle_{mode}"] == round(wins / 3, 4)
+    # The third episode's object slips out of the oracle's grip: the comparison above is not all ones.
+    assert grid["cells"][0]["oracle_fixed"] < 1
