@@ -137,13 +137,18 @@ def test_bad_variant_and_missing_grammar_raise(tmp_path):
         make_variant_env("latent", grammar_dir=str(tmp_path))
 
 
-def test_setpoint_error_extends_p_t_and_is_its_own_arm(grammar_dir):
+def test_setpoint_error_is_the_default_p_t_and_runs_without_it_are_their_own_arm(grammar_dir):
     from adaptgrasp.learning.config import TaskOptions, TrainConfig
 
-    config = TrainConfig(variant="latent_env", task=TaskOptions(setpoint_error=True))
-    assert config.label == "latent_env (setpoint_error)"
+    config = TrainConfig(variant="latent_env")
+    assert config.task.setpoint_error and config.label == "latent_env"
+    assert TrainConfig(variant="latent", task=TaskOptions(setpoint_error=False)).label == "latent (no setpoint_error)"
     assert TrainConfig.from_dict(config.to_dict()).task.setpoint_error
-    assert not TrainConfig.from_dict({"variant": "latent_env", "task": {}}).task.setpoint_error  # saved before it
+    saved_before = TrainConfig.from_dict({"variant": "latent_env", "task": {}})  # written while it defaulted to off
+    assert not saved_before.task.setpoint_error and saved_before.label == "latent_env (e_scale 1, no setpoint_error)"
+    with pytest.raises(ValueError, match="setpoint_error needs task.proprioception"):
+        TaskOptions(proprioception=False)
+    assert not TaskOptions(proprioception=False, setpoint_error=False).task_config().proprioception
     env = make_variant_env("latent_env", config.task.task_config(), grammar_dir=str(grammar_dir))
     assert env.observation_space.shape == (32 + 8 + 8,)
     obs, info = env.reset(seed=3)

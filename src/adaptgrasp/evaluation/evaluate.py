@@ -366,7 +366,7 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
     finally:
         env.close()
     summary = {"run": str(run), "variant": config.variant, "label": config.label, "seed": config.seed,
-               **summarize(records, spec)}
+               "train_config": config.to_dict(), **summarize(records, spec)}
     out.mkdir(parents=True, exist_ok=True)
     _write_atomic(out / "episodes.jsonl", "".join(json.dumps(r) + "\n" for r in records))
     _write_atomic(out / "summary.json", json.dumps(summary, indent=1))

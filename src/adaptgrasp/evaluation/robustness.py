@@ -43,14 +43,29 @@ def load_eval(folder) -> dict:
 
 
 def _label(summary: dict) -> str:
-    """The evaluated run's arm (TrainConfig.label): read from the run's config.json when that folder is here, so a
-    label rule added later applies to old evaluations too; else the label the evaluation stored. An evaluation
-    written before labels existed evaluated a run from before e_scale existed, so it gets such a run's label
-    (latent_env: 'latent_env (e_scale 1)')."""
+    """The evaluated run's arm (TrainConfig.label): from the run's config.json when that folder is here, else from
+    the config the evaluation stored, so a label rule added later applies to old evaluations too. Evaluations
+    written before they stored the config kept only a label, made while setpoint_error defaulted to off; those
+    written before labels existed evaluated a run from before e_scale existed (latent_env: 'latent_env (e_scale 1,
+    no setpoint_error)')."""
     config = Path(summary.get("run", "")) / "config.json"
     if summary.get("run") and config.is_file():
         return TrainConfig.from_dict(json.loads(config.read_text())).label
-    return summary.get("label") or TrainConfig.from_dict({"variant": summary["variant"]}).label
+    if "train_config" in summary:
+        return TrainConfig.from_dict(summary["train_config"]).label
+    if summary.get("label"):
+        return _label_before_setpoint_default(summary["label"])
+    return TrainConfig.from_dict({"variant": summary["variant"]}).label
+
+
+def _label_before_setpoint_default(label: str) -> str:
+    """A label stored while setpoint_error was off by default, in today's terms: its '(setpoint_error)' option is
+    now the default, and its absence now reads 'no setpoint_error'."""
+    variant, _, rest = label.partition(" (")
+    options = [o for o in rest.rstrip(")").split(", ") if o] if rest else []
+    options = [o for o in options if o != "setpoint_error"] if "setpoint_error" in options \
+        else options + ["no setpoint_error"]
+    return variant + (f" ({', '.join(options)})" if options else "")
 
 
 def _spec_key(spec: dict) -> str:

@@ -42,11 +42,18 @@ class TaskOptions:
     lift_height: float = 0.08
     """Success height h_lift (m) above the resting height."""
     proprioception: bool = True
-    """p_t also holds the finger gap and the TCP height (d_p = 5: latent 37-D, latent_env 45-D); False: the
-    displacement alone (d_p = 3: 35 / 43-D), which aliases "closing" with "lifting" (see learning.variants)."""
-    setpoint_error: bool = False
-    """p_t also holds the arm's tracking error, set-point minus TCP (d_p = 8): a gripper blocked by the table looks
-    like a free one to the other entries, and a deterministic policy that keeps pushing down there never lifts."""
+    """p_t also holds the finger gap and the TCP height (d_p = 5, or 8 with setpoint_error); False: the
+    displacement alone (d_p = 3: 35 / 43-D, needs setpoint_error False), which aliases "closing" with "lifting"
+    (see learning.variants)."""
+    setpoint_error: bool = True
+    """p_t also holds the arm's tracking error, set-point minus TCP (d_p = 8: latent 40-D, latent_env 48-D): without
+    it a gripper blocked by the table looks like a free one, and a deterministic policy that keeps pushing down there
+    never lifts (runs saved before this default read as False)."""
+
+    def __post_init__(self):
+        if self.setpoint_error and not self.proprioception:
+            raise ValueError("task.setpoint_error needs task.proprioception; with --no-proprioception also pass "
+                             "--no-setpoint-error")
 
     def task_config(self):
         from adaptgrasp.sim.task import TaskConfig
@@ -64,7 +71,7 @@ class TrainConfig:
     0.5 updates per environment step)."""
 
     variant: Literal["latent", "latent_env", "visual", "state"] = "latent_env"
-    """Observation variant: latent ([z_0||p_t], 37-D), latent_env ([z_0||p_t||e], 45-D), visual, state (privileged)."""
+    """Observation variant: latent ([z_0||p_t], 40-D), latent_env ([z_0||p_t||e], 48-D), visual, state (privileged)."""
     seed: int = 0
     total_steps: int = 300_000
     """Environment steps (summed over the vectorized environments)."""
@@ -159,7 +166,7 @@ class TrainConfig:
         default_scale = E_SCALE if self.variant == "latent_env" else 1.0
         options = ([f"z_encoder {self.z_encoder}"] if self.z_encoder != "own" else []) + \
             ([f"e_scale {self.e_scale:g}"] if self.e_scale != default_scale else []) + \
-            (["setpoint_error"] if self.task.setpoint_error else [])
+            ([] if self.task.setpoint_error else ["no setpoint_error"])
         return self.variant + (f" ({', '.join(options)})" if options else "")
 
     def to_dict(self) -> dict:
@@ -181,4 +188,8 @@ class TrainConfig:
         saved = dict(saved)
         if "e_scale" not in saved and saved.get("variant") == "latent_env":
             saved["e_scale"] = 1.0  # written before the option existed: e entered unscaled
+        task = dict(saved.get("task", {}))
+        if "setpoint_error" not in task:
+            task["setpoint_error"] = False  # written before the option existed (or while it defaulted to False)
+        saved["task"] = task
         return cls.from_options(saved)

@@ -10,8 +10,9 @@
   should ideally carry.
 
 p_t is the only part of every vector that the variant lets change within an episode. It is the object - TCP
-displacement (d_p = 3: 35 / 43-D, the paper's example), and with proprioception (the default, d_p = 5: 37 / 45-D) also
-the finger gap and the TCP height, the "joint configuration" the paper's p_t may hold. Without them the observation
+displacement (d_p = 3: 35 / 43-D, the paper's example), with proprioception (d_p = 5: 37 / 45-D) also the finger gap
+and the TCP height, the "joint configuration" the paper's p_t may hold, and with the set-point error (the training
+default, TaskOptions.setpoint_error; d_p = 8: 40 / 48-D) also the arm's tracking error. Without them the observation
 is aliased: while the fingers close and while a held object rises, the displacement stays the same, so no policy of
 it can tell "close" from "lift" (`adaptgrasp bench observability`, behaviour cloning of the oracle: 2 % success
 from 3-D p_t, 87 % from 5-D; benchmarks/results/observability.json). p_t is in
