@@ -12,11 +12,8 @@ import collections
 import json
 
 import numpy as np
-import torch
+from _run import load_run
 
-from adaptgrasp.learning.config import TrainConfig
-from adaptgrasp.learning.train import load_policy
-from adaptgrasp.learning.variants import make_variant_env
 from adaptgrasp.sim.bench import machine
 from adaptgrasp.sim.scripted import grip_ratio
 
@@ -30,11 +27,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")
-    torch.set_num_threads(1)
-    with open(f"{args.run}/config.json") as f:
-        config = TrainConfig.from_dict(json.load(f))
-    policy = load_policy(args.run)
-    env = make_variant_env(config.variant, config.task.task_config(), config.grammar, encoder=config.encoder_artifact)
+    config, policy, env = load_run(args.run)
     base = env.unwrapped
     rows = []
     for i in range(args.episodes):

@@ -10,10 +10,8 @@ import json
 
 import numpy as np
 import torch
+from _run import load_run
 
-from adaptgrasp.learning.config import TrainConfig
-from adaptgrasp.learning.train import load_policy
-from adaptgrasp.learning.variants import make_variant_env
 from adaptgrasp.sim.bench import machine
 
 
@@ -24,12 +22,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
-    with open(f"{args.run}/config.json") as f:
-        config = TrainConfig.from_dict(json.load(f))
-    policy = load_policy(args.run)
-    env = make_variant_env(config.variant, config.task.task_config(), config.grammar, encoder=config.encoder_artifact)
+    torch.manual_seed(0)  # before loading, as the committed result was made: loading draws initial weights
+    config, policy, env = load_run(args.run)
     base = env.unwrapped
     result = {"command": f"python benchmarks/scripts/sampled_vs_deterministic.py {args.run} --episodes {args.episodes}",
               "machine": machine(), "run_label": config.label, "episodes": args.episodes}
