@@ -309,9 +309,10 @@ def test_step_info_and_reward_terms(make_env):
     assert not any(s[4]["success"] for s in steps[:-1]) and steps[-1][2] and not steps[-1][3]
 
 
-@pytest.mark.parametrize("fill_horizon", [True, False])
-def test_dense_reward_is_the_weighted_sum(make_env, fill_horizon):
-    weights = RewardWeights(reach=0.5, grasp=1.5, lift=3.0, success=7.0, fill_horizon=fill_horizon)
+@pytest.mark.parametrize("fill_horizon, fill_discount", [(True, 1.0), (False, 1.0), (True, 0.8)])
+def test_dense_reward_is_the_weighted_sum(make_env, fill_horizon, fill_discount):
+    weights = RewardWeights(reach=0.5, grasp=1.5, lift=3.0, success=7.0, fill_horizon=fill_horizon,
+                            fill_discount=fill_discount)
     env = make_env(snapshot=False, randomize_physics=False, reward_weights=weights)
     _, steps = rollout(env, oracle_policy(ScriptedController("fixed")), seed=1)
     assert steps[-1][4]["success"] and len(steps) < env.config.horizon
@@ -319,8 +320,14 @@ def test_dense_reward_is_the_weighted_sum(make_env, fill_horizon):
         terms = info["reward_terms"]
         expected = 0.5 * terms["reach"] + 1.5 * terms["grasp"] + 3.0 * terms["lift"] + 7.0 * terms["success"]
         if terms["success"] and fill_horizon:
-            expected += (0.5 + 1.5 + 3.0) * (env.config.horizon - t)
+            expected += (0.5 + 1.5 + 3.0) * sum(fill_discount ** k for k in range(1, env.config.horizon - t + 1))
         assert reward == pytest.approx(expected, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("discount", [0.0, -0.5, 1.5])
+def test_fill_discount_outside_its_range_is_refused(discount):
+    with pytest.raises(ValueError, match=r"reward_weights.fill_discount must lie in \(0, 1\]"):
+        TaskConfig(reward_weights=RewardWeights(fill_discount=discount))
 
 
 def test_sparse_reward_is_zero_until_success(make_env):

@@ -157,3 +157,16 @@ def test_setpoint_error_is_the_default_p_t_and_runs_without_it_are_their_own_arm
     assert state.observation_space.shape == (StateObservation.SIZE + 3,) == state.reset(seed=3)[0].shape
     for e in (env, state):
         e.close()
+
+
+def test_a_discounted_fill_or_another_gamma_is_its_own_arm_and_reaches_the_env():
+    from adaptgrasp.learning.config import TaskOptions, TrainConfig
+
+    config = TrainConfig(variant="latent_env", gamma=0.9, task=TaskOptions(fill_discount=0.9))
+    assert config.label == "latent_env (gamma 0.9, fill_discount 0.9)"
+    assert config.task.task_config().reward_weights.fill_discount == 0.9
+    assert TrainConfig.from_dict(config.to_dict()) == config
+    assert TrainConfig.from_dict({"variant": "latent", "task": {"setpoint_error": True}}).task.fill_discount == 1.0
+    for bad in (0, 1.2, "0.9"):
+        with pytest.raises(ValueError, match=r"task.fill_discount must lie in \(0, 1\]"):
+            TaskOptions(fill_discount=bad)

@@ -14,6 +14,8 @@ VARIANTS = ("latent", "latent_env", "visual", "state")
 E_SCALE = 0.25
 """latent_env's default factor on e at the networks' input (TrainConfig.e_scale; measured in
 benchmarks/results/learning_escale_3seeds_100k.json)."""
+DEFAULT_GAMMA = 0.8
+"""TrainConfig.gamma's default; runs with another discount are their own arm in reports."""
 VARIANT_ORDER = ("latent_env", "latent", "visual", "state")
 """The order of variants in reports: latent_env first, so paired differences read "latent_env - latent"."""
 
@@ -49,19 +51,25 @@ class TaskOptions:
     """p_t also holds the arm's tracking error, set-point minus TCP (d_p = 8: latent 40-D, latent_env 48-D): without
     it a gripper blocked by the table looks like a free one, and a deterministic policy that keeps pushing down there
     never lifts (runs saved before this default read as False)."""
+    fill_discount: float = 1.0
+    """`RewardWeights.fill_discount` of the success fill: 1 pays every remaining step in full (a premium for
+    rushing the lift under gamma < 1); set it to train.gamma to pay what holding on is worth to the learner."""
 
     def __post_init__(self):
         if self.setpoint_error and not self.proprioception:
             raise ValueError("task.setpoint_error needs task.proprioception; with --no-proprioception also pass "
                              "--no-setpoint-error")
+        if not (isinstance(self.fill_discount, (int, float)) and 0 < self.fill_discount <= 1):
+            raise ValueError(f"task.fill_discount must lie in (0, 1], got {self.fill_discount!r}")
 
     def task_config(self):
-        from adaptgrasp.sim.task import TaskConfig
+        from adaptgrasp.sim.task import RewardWeights, TaskConfig
 
         return TaskConfig(randomize_physics=self.randomize_physics, object_ids=self.object_ids,
                           gripper_ids=self.gripper_ids, horizon=self.horizon, object_region=self.object_region,
                           tcp_start_xy=self.tcp_start_xy, lift_height=self.lift_height,
-                          proprioception=self.proprioception, setpoint_error=self.setpoint_error)
+                          proprioception=self.proprioception, setpoint_error=self.setpoint_error,
+                          reward_weights=RewardWeights(fill_discount=float(self.fill_discount)))
 
 
 @dataclass(frozen=True)
@@ -86,7 +94,7 @@ class TrainConfig:
     buffer_size: int = 500_000
     learning_starts: int = 1_000
     """Environment steps before the first update (the oracle episodes are in the buffer already)."""
-    gamma: float = 0.8
+    gamma: float = DEFAULT_GAMMA
     """Discount. The dense reward pays progress every step, so a short effective horizon (~5 steps) learns faster
     than SB3's 0.99 (see SPEC sec. 6)."""
     tau: float = 0.01
@@ -160,13 +168,15 @@ class TrainConfig:
 
     @property
     def label(self) -> str:
-        """The arm this run belongs to in reports: the variant, plus the options that change its inputs when they
-        are not the variant's defaults (e.g. 'latent_env (e_scale 1)'), so such runs are never averaged with the
-        variant's default runs."""
+        """The arm this run belongs to in reports: the variant, plus the options that change its inputs, its reward
+        or its discount when they are not the defaults (e.g. 'latent_env (e_scale 1)'), so such runs are never
+        averaged with the variant's default runs."""
         default_scale = E_SCALE if self.variant == "latent_env" else 1.0
         options = ([f"z_encoder {self.z_encoder}"] if self.z_encoder != "own" else []) + \
             ([f"e_scale {self.e_scale:g}"] if self.e_scale != default_scale else []) + \
-            ([] if self.task.setpoint_error else ["no setpoint_error"])
+            ([] if self.task.setpoint_error else ["no setpoint_error"]) + \
+            ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + \
+            ([f"fill_discount {self.task.fill_discount:g}"] if self.task.fill_discount != 1.0 else [])
         return self.variant + (f" ({', '.join(options)})" if options else "")
 
     def to_dict(self) -> dict:

@@ -42,7 +42,8 @@ Action (Box [-1, 1]^4, or ^5 with action_mode="pos_yaw")
 Reward
     dense: sum of `RewardWeights` x terms, each raw term in `info["reward_terms"]`: reach = 1 - tanh(10 |p|),
     grasp = held, lift = held x min(lift / lift_height, 1), success = 1 on the success step (plus, with
-    `RewardWeights.fill_horizon`, the per-step maximum for each remaining step). sparse: the success term.
+    `RewardWeights.fill_horizon`, the per-step maximum for each remaining step, weighted by `fill_discount`^k).
+    sparse: the success term.
 """
 
 from __future__ import annotations
@@ -99,6 +100,18 @@ class RewardWeights:
     fill_horizon: bool = True
     """On success also pay the per-step maximum (reach + grasp + lift) for every remaining step, so ending early
     never earns less than holding the object up until the horizon would."""
+    fill_discount: float = 1.0
+    """Weight d^k on the k-th remaining step of the fill (k = 1, 2, ...). 1: every remaining step at full value,
+    which under a learner's discount gamma < 1 makes succeeding worth far more than holding on (140 against 16 at
+    gamma 0.8 with ~35 steps left), a premium for rushing the lift; d = gamma pays exactly what holding the object
+    up to the horizon is worth to that learner, so only the success bonus rewards finishing sooner."""
+
+
+def _fill_steps(remaining: int, discount: float) -> float:
+    """sum_{k=1..remaining} discount^k: the weight of the success fill (`RewardWeights.fill_discount`)."""
+    if discount == 1.0:
+        return float(remaining)
+    return discount * (1.0 - discount ** remaining) / (1.0 - discount)
 
 
 def _is_int(value) -> bool:
@@ -221,6 +234,9 @@ class TaskConfig:
         for name in ("reach", "grasp", "lift", "success"):
             if not math.isfinite(getattr(self.reward_weights, name)):
                 raise ValueError(f"reward_weights.{name} must be finite")
+        discount = self.reward_weights.fill_discount
+        if not 0 < discount <= 1:
+            raise ValueError(f"reward_weights.fill_discount must lie in (0, 1], got {discount}")
 
     def replace(self, **overrides) -> TaskConfig:
         names = {f.name for f in dataclasses.fields(self)}
@@ -498,7 +514,7 @@ class GraspLiftEnv(gym.Env):
             w = cfg.reward_weights
             reward = w.reach * terms["reach"] + w.grasp * terms["grasp"] + w.lift * terms["lift"] + w.success * terms["success"]
             if terms["success"] and w.fill_horizon:
-                reward += (w.reach + w.grasp + w.lift) * (cfg.horizon - self._steps)
+                reward += (w.reach + w.grasp + w.lift) * _fill_steps(cfg.horizon - self._steps, w.fill_discount)
         else:
             reward = terms["success"]
         terminated = state["success"] or self._failure is not None
