@@ -79,3 +79,24 @@ def test_oracle_ceiling_replays_the_study_episodes_and_skips_observation_shifts(
             assert cell[f"oracle_{mode}"] == round(wins / 3, 4)
     # The third episode's object slips out of the oracle's grip: the comparison above is not all ones.
     assert grid["cells"][0]["oracle_fixed"] < 1
+
+
+def test_training_windows_count_episodes_success_and_failures_per_window(tmp_path):
+    run = tmp_path / "run_seed0"
+    run.mkdir()
+    # one episode per 100 steps up to 40k; every 4th fails by slip, and from 30k on every other one (no_grasp)
+    lines = ["step,success,return,length,failure"]
+    for i in range(1, 401):
+        step = 100 * i
+        failure = "slip" if i % 4 == 0 else "no_grasp" if step > 30_000 and i % 2 else ""
+        lines.append(f"{step},{int(not failure)},1.0,20,{failure}")
+    (run / "episodes.csv").write_text("\n".join(lines) + "\n")
+    result = json.loads(_script("training_windows.py", run, "--window", "30000:40000").stdout)["run_seed0"]
+    assert result["steps"] == 40_000 and result["episodes"] == 400
+    assert result["rolling_success_100"] == {"20k": 0.75, "40k": 0.25}
+    window = result["windows"]["30k-40k"]
+    assert window == {"episodes": 100, "mean_success": 0.25, "failures": {"no_grasp": 50, "slip": 25}}
+    bad = _script("training_windows.py", run, "--window", "5:1", check=False)
+    assert bad.returncode != 0 and "FROM < TO" in bad.stderr
+    missing = _script("training_windows.py", tmp_path, check=False)
+    assert missing.returncode != 0 and "no episodes.csv" in missing.stderr

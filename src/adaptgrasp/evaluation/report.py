@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import textwrap
 from collections import defaultdict
 from pathlib import Path
 
@@ -223,7 +224,8 @@ def _figure(per_variant: dict, variants: list[str], out: Path) -> None:
             if key == "success":
                 ax.set_ylim(-0.02, 1.02)
                 ax.axhline(0.95, color="0.5", lw=0.8, ls="--")
-                ax.set_title(f"{_title(variant)} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+                title = f"{_title(variant)} ({len(runs)} seed{'s' if len(runs) > 1 else ''})"
+                ax.set_title("\n".join(textwrap.wrap(title, 34)), fontsize=9)  # long arm labels wrap, not clip
             if col == 0:
                 ax.set_ylabel(label)
             if row == len(rows) - 1:
