@@ -65,6 +65,17 @@ def test_train_command_takes_every_variant_with_its_own_e_scale_default(variant,
     assert config.variant == variant and config.e_scale == e_scale and config.label == variant
 
 
+@pytest.mark.parametrize("args, gamma, fill", [([], 0.9, 0.9), (["--gamma", "0.95"], 0.95, 0.95),
+                                               (["--gamma", "0.8", "--fill-discount", "1"], 0.8, 1.0)])
+def test_train_command_fill_discount_follows_the_gamma_given(args, gamma, fill):
+    import tyro
+
+    from adaptgrasp.cli import Train
+
+    config = tyro.cli(Train, args=["--out", "x", *args]).config
+    assert (config.gamma, config.task.fill_discount) == (gamma, fill)
+
+
 def test_train_command_refuses_e_scale_off_latent_env(capsys):
     assert main(["train", "--out", "x", "--variant", "latent", "--e-scale", "0.25"]) == 2
     assert "train.e_scale" in capsys.readouterr().err  # tyro wraps the rest of the message to the terminal

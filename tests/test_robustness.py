@@ -58,15 +58,16 @@ def test_paired_difference_and_seeded_success():
         paired_difference(a, [{"records": [_record(0, 999, True, None)]}])
 
 
-def _write_eval(folder, variant, seed, records, cells, old=False, stored_label=None):
+def _write_eval(folder, variant, seed, records, cells, old=False, stored_label=None, train_config=None):
     """An eval folder of the variant's default arm, as `adaptgrasp eval` writes it now (label and training config);
-    old: written before labels existed (neither); stored_label: written before the config was stored (label only)."""
+    old: written before labels existed (neither); stored_label: written before the config was stored (label only);
+    train_config: the stored config (default: the variant's default config of today)."""
     from adaptgrasp.learning.config import TrainConfig
 
     folder.mkdir(parents=True)
     spec = {"episodes": 10, "seed": 0, "sweep": ["mu_obj=0.2,1.0"]}
     labelled = {} if old else {"label": stored_label} if stored_label else \
-        {"label": variant, "train_config": TrainConfig(variant=variant).to_dict()}
+        {"label": variant, "train_config": train_config or TrainConfig(variant=variant).to_dict()}
     (folder / "summary.json").write_text(json.dumps({"variant": variant, "seed": seed, "spec": spec, **labelled,
                                                      "cells": [{"physics": c} for c in cells]}))
     (folder / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
@@ -99,25 +100,32 @@ def test_robustness_page_from_eval_folders(tmp_path):
 
 
 def test_evaluations_group_by_label_so_an_option_is_its_own_arm(tmp_path):
+    from adaptgrasp.learning.config import TrainConfig
+
     cells = [{"mu_obj": 0.2}, {"mu_obj": 1.0}]
     folders = []
     # "old": written before labels (and e_scale) existed, so its run had e unscaled and no set-point error;
-    # "labelled_off" / "labelled_on": labels stored while setpoint_error defaulted to off
+    # "labelled_off" / "labelled_on": labels stored while setpoint_error defaulted to off; "stored_12_14": a config
+    # stored before fill_discount existed (gamma 0.8, the undiscounted fill): all three predate today's default
     stored = {"labelled_off": "latent_env", "labelled_on": "latent_env (setpoint_error)"}
+    config_12_14 = TrainConfig(variant="latent_env", gamma=0.8).to_dict()
+    del config_12_14["task"]["fill_discount"]
     for name, succeeds in (("old", False), ("default", True), ("latent", True), ("labelled_off", False),
-                           ("labelled_on", True)):
+                           ("labelled_on", True), ("stored_12_14", True)):
         records = [_record(c, i, succeeds, None if succeeds else "slip", mu_obj=cells[c]["mu_obj"])
                    for c in range(2) for i in range(10)]
         variant = "latent" if name == "latent" else "latent_env"
         _write_eval(tmp_path / name, variant, int(name == "labelled_on"), records, cells, old=name == "old",
-                    stored_label=stored.get(name))
+                    stored_label=stored.get(name), train_config=config_12_14 if name == "stored_12_14" else None)
         folders.append(tmp_path / name)
     (section,) = robustness(folders, tmp_path / "out")["sections"]
-    old_arm, off_arm = "latent_env (e_scale 1, no setpoint_error)", "latent_env (no setpoint_error)"
-    assert list(section["variants"]) == ["latent_env", old_arm, off_arm, "latent"]
+    before = "gamma 0.8, undiscounted fill"
+    old_arm, before_arm = f"latent_env (e_scale 1, no setpoint_error, {before})", f"latent_env ({before})"
+    off_arm = f"latent_env (no setpoint_error, {before})"
+    assert list(section["variants"]) == ["latent_env", old_arm, before_arm, off_arm, "latent"]
     assert section["variants"][old_arm][0]["mean"] == section["variants"][off_arm][0]["mean"] == 0.0
-    assert section["variants"]["latent_env"][0]["mean"] == 1.0  # "default" and "labelled_on", two seeds
-    assert section["variants"]["latent_env"][0]["seeds"] == 2
+    assert section["variants"][before_arm][0]["mean"] == 1.0  # "labelled_on" and "stored_12_14", two seeds
+    assert section["variants"][before_arm][0]["seeds"] == 2 and section["variants"]["latent_env"][0]["seeds"] == 1
     pairs = {(p["a"], p["b"]): p["difference"] for p in section["paired"]}
     assert pairs[("latent_env", old_arm)] == pytest.approx(1.0)
     assert pairs[("latent_env", "latent")] == pytest.approx(0.0)

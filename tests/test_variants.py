@@ -145,7 +145,8 @@ def test_setpoint_error_is_the_default_p_t_and_runs_without_it_are_their_own_arm
     assert TrainConfig(variant="latent", task=TaskOptions(setpoint_error=False)).label == "latent (no setpoint_error)"
     assert TrainConfig.from_dict(config.to_dict()).task.setpoint_error
     saved_before = TrainConfig.from_dict({"variant": "latent_env", "task": {}})  # written while it defaulted to off
-    assert not saved_before.task.setpoint_error and saved_before.label == "latent_env (e_scale 1, no setpoint_error)"
+    assert not saved_before.task.setpoint_error and \
+        saved_before.label == "latent_env (e_scale 1, no setpoint_error, gamma 0.8, undiscounted fill)"
     with pytest.raises(ValueError, match="setpoint_error needs task.proprioception"):
         TaskOptions(proprioception=False)
     assert not TaskOptions(proprioception=False, setpoint_error=False).task_config().proprioception
@@ -159,14 +160,25 @@ def test_setpoint_error_is_the_default_p_t_and_runs_without_it_are_their_own_arm
         e.close()
 
 
-def test_a_discounted_fill_or_another_gamma_is_its_own_arm_and_reaches_the_env():
+def test_the_fill_discount_follows_gamma_and_older_runs_read_as_undiscounted():
     from adaptgrasp.learning.config import TaskOptions, TrainConfig
 
-    config = TrainConfig(variant="latent_env", gamma=0.9, task=TaskOptions(fill_discount=0.9))
-    assert config.label == "latent_env (gamma 0.9, fill_discount 0.9)"
+    config = TrainConfig(variant="latent_env")
+    assert (config.gamma, config.task.fill_discount, config.label) == (0.9, 0.9, "latent_env")
     assert config.task.task_config().reward_weights.fill_discount == 0.9
+    longer = TrainConfig(gamma=0.95)
+    assert longer.task.fill_discount == 0.95 and longer.label == "latent_env (gamma 0.95)"
+    assert TrainConfig(task=TaskOptions(fill_discount=1.0)).label == "latent_env (undiscounted fill)"
+    other = TrainConfig(gamma=0.8, task=TaskOptions(fill_discount=0.5))
+    assert other.label == "latent_env (gamma 0.8, fill_discount 0.5)"
     assert TrainConfig.from_dict(config.to_dict()) == config
-    assert TrainConfig.from_dict({"variant": "latent", "task": {"setpoint_error": True}}).task.fill_discount == 1.0
+    saved_12_14 = config.to_dict()  # a config saved before fill_discount existed, when gamma defaulted to 0.8
+    del saved_12_14["task"]["fill_discount"]
+    saved_12_14["gamma"] = 0.8
+    before = TrainConfig.from_dict(saved_12_14)
+    assert (before.gamma, before.task.fill_discount) == (0.8, 1.0)
+    assert before.label == "latent_env (gamma 0.8, undiscounted fill)"
+    assert TaskOptions().task_config().reward_weights.fill_discount == 1.0  # on its own: the env's default reward
     for bad in (0, 1.2, "0.9"):
         with pytest.raises(ValueError, match=r"task.fill_discount must lie in \(0, 1\]"):
             TaskOptions(fill_discount=bad)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from dataclasses import dataclass, field
@@ -162,11 +163,13 @@ class Grammar:
 
 
 def _unresolved_train_config() -> TrainConfig:
-    """The command line's default TrainConfig with e_scale left unset: tyro takes its defaults from this instance, and
-    a resolved e_scale (latent_env's 0.25) would be refused by `--variant latent|visual|state`. Unset, the variant
-    given on the command line picks its own default when tyro builds the config."""
+    """The command line's default TrainConfig with e_scale and task.fill_discount left unset: tyro takes its defaults
+    from this instance, and a resolved e_scale (latent_env's 0.25) would be refused by `--variant latent|visual|state`,
+    a resolved fill_discount (0.9) would stay 0.9 under `--gamma 0.95`. Unset, the variant and the gamma given on the
+    command line pick their own defaults when tyro builds the config."""
     config = TrainConfig()
     object.__setattr__(config, "e_scale", None)
+    object.__setattr__(config, "task", dataclasses.replace(config.task, fill_discount=None))
     return config
 
 

@@ -54,18 +54,20 @@ def _label(summary: dict) -> str:
     if "train_config" in summary:
         return TrainConfig.from_dict(summary["train_config"]).label
     if summary.get("label"):
-        return _label_before_setpoint_default(summary["label"])
+        return _label_before_defaults(summary["label"])
     return TrainConfig.from_dict({"variant": summary["variant"]}).label
 
 
-def _label_before_setpoint_default(label: str) -> str:
-    """A label stored while setpoint_error was off by default, in today's terms: its '(setpoint_error)' option is
-    now the default, and its absence now reads 'no setpoint_error'."""
+def _label_before_defaults(label: str) -> str:
+    """A label stored by an evaluation that predates stored train configs (before 2026-12-14), in today's terms:
+    setpoint_error was off by default then (its '(setpoint_error)' option is now the default, its absence reads
+    'no setpoint_error'), and every run had gamma 0.8 and the undiscounted success fill."""
     variant, _, rest = label.partition(" (")
     options = [o for o in rest.rstrip(")").split(", ") if o] if rest else []
     options = [o for o in options if o != "setpoint_error"] if "setpoint_error" in options \
         else options + ["no setpoint_error"]
-    return variant + (f" ({', '.join(options)})" if options else "")
+    options += ["gamma 0.8", "undiscounted fill"]
+    return variant + f" ({', '.join(options)})"
 
 
 def _spec_key(spec: dict) -> str:

@@ -14,8 +14,9 @@ VARIANTS = ("latent", "latent_env", "visual", "state")
 E_SCALE = 0.25
 """latent_env's default factor on e at the networks' input (TrainConfig.e_scale; measured in
 benchmarks/results/learning_escale_3seeds_100k.json)."""
-DEFAULT_GAMMA = 0.8
-"""TrainConfig.gamma's default; runs with another discount are their own arm in reports."""
+DEFAULT_GAMMA = 0.9
+"""TrainConfig.gamma's default (0.8 before 2026-12-15, with the undiscounted fill: runs saved without a
+fill_discount read as that); runs with another discount are their own arm in reports."""
 VARIANT_ORDER = ("latent_env", "latent", "visual", "state")
 """The order of variants in reports: latent_env first, so paired differences read "latent_env - latent"."""
 
@@ -51,15 +52,17 @@ class TaskOptions:
     """p_t also holds the arm's tracking error, set-point minus TCP (d_p = 8: latent 40-D, latent_env 48-D): without
     it a gripper blocked by the table looks like a free one, and a deterministic policy that keeps pushing down there
     never lifts (runs saved before this default read as False)."""
-    fill_discount: float = 1.0
-    """`RewardWeights.fill_discount` of the success fill: 1 pays every remaining step in full (a premium for
-    rushing the lift under gamma < 1); set it to train.gamma to pay what holding on is worth to the learner."""
+    fill_discount: float | None = None
+    """`RewardWeights.fill_discount` of the success fill. None: train.gamma (resolved by TrainConfig), which pays
+    what holding the object on is worth to the learner; 1 pays every remaining step in full, a premium for rushing
+    the lift under gamma < 1 (the reward of runs saved before this option)."""
 
     def __post_init__(self):
         if self.setpoint_error and not self.proprioception:
             raise ValueError("task.setpoint_error needs task.proprioception; with --no-proprioception also pass "
                              "--no-setpoint-error")
-        if not (isinstance(self.fill_discount, (int, float)) and 0 < self.fill_discount <= 1):
+        if self.fill_discount is not None and not (
+                isinstance(self.fill_discount, (int, float)) and 0 < self.fill_discount <= 1):
             raise ValueError(f"task.fill_discount must lie in (0, 1], got {self.fill_discount!r}")
 
     def task_config(self):
@@ -69,14 +72,14 @@ class TaskOptions:
                           gripper_ids=self.gripper_ids, horizon=self.horizon, object_region=self.object_region,
                           tcp_start_xy=self.tcp_start_xy, lift_height=self.lift_height,
                           proprioception=self.proprioception, setpoint_error=self.setpoint_error,
-                          reward_weights=RewardWeights(fill_discount=float(self.fill_discount)))
+                          reward_weights=RewardWeights(fill_discount=float(self.fill_discount or 1.0)))
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     """One SAC run: the paper's SAC (automatic entropy tuning, lr 3e-4) with the short-horizon settings that make
-    dense-reward grasping learn fast (ManiSkill's SAC baseline style: gamma 0.8, tau 0.01, 8 environments,
-    0.5 updates per environment step)."""
+    dense-reward grasping learn fast (ManiSkill's SAC baseline style: tau 0.01, 8 environments, 0.5 updates per
+    environment step; gamma 0.9 with the success fill discounted to match)."""
 
     variant: Literal["latent", "latent_env", "visual", "state"] = "latent_env"
     """Observation variant: latent ([z_0||p_t], 40-D), latent_env ([z_0||p_t||e], 48-D), visual, state (privileged)."""
@@ -95,8 +98,9 @@ class TrainConfig:
     learning_starts: int = 1_000
     """Environment steps before the first update (the oracle episodes are in the buffer already)."""
     gamma: float = DEFAULT_GAMMA
-    """Discount. The dense reward pays progress every step, so a short effective horizon (~5 steps) learns faster
-    than SB3's 0.99 (see SPEC sec. 6)."""
+    """Discount. The dense reward pays progress every step, so a short effective horizon (~10 steps) learns faster
+    than SB3's 0.99 (see SPEC sec. 6); 0.9 with task.fill_discount = gamma learned faster than ManiSkill's 0.8 with
+    the undiscounted fill (benchmarks/results/learning_probes_fill_discount.json)."""
     tau: float = 0.01
     n_steps: int = 1
     """n-step returns (SB3's NStepReplayBuffer); 1: SAC's one-step target. Not for the visual variant."""
@@ -135,6 +139,8 @@ class TrainConfig:
             raise ValueError(f"train.z_encoder must be 'own' or 'latent', got {self.z_encoder!r}")
         if self.z_encoder != "own" and self.variant != "latent_env":
             raise ValueError(f"train.z_encoder {self.z_encoder!r} is for the latent_env variant only")
+        if self.task.fill_discount is None:  # resolved here too: a saved config names the reward its run had
+            object.__setattr__(self, "task", dataclasses.replace(self.task, fill_discount=self.gamma))
         if self.e_scale is None:  # resolved here, so a saved config names the factor its run used
             object.__setattr__(self, "e_scale", E_SCALE if self.variant == "latent_env" else 1.0)
         if not (0 < self.e_scale <= 10):
@@ -172,11 +178,13 @@ class TrainConfig:
         or its discount when they are not the defaults (e.g. 'latent_env (e_scale 1)'), so such runs are never
         averaged with the variant's default runs."""
         default_scale = E_SCALE if self.variant == "latent_env" else 1.0
+        fill = self.task.fill_discount
+        fill_option = [] if fill == self.gamma else ["undiscounted fill"] if fill == 1.0 else \
+            [f"fill_discount {fill:g}"]
         options = ([f"z_encoder {self.z_encoder}"] if self.z_encoder != "own" else []) + \
             ([f"e_scale {self.e_scale:g}"] if self.e_scale != default_scale else []) + \
             ([] if self.task.setpoint_error else ["no setpoint_error"]) + \
-            ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + \
-            ([f"fill_discount {self.task.fill_discount:g}"] if self.task.fill_discount != 1.0 else [])
+            ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + fill_option
         return self.variant + (f" ({', '.join(options)})" if options else "")
 
     def to_dict(self) -> dict:
@@ -201,5 +209,8 @@ class TrainConfig:
         task = dict(saved.get("task", {}))
         if "setpoint_error" not in task:
             task["setpoint_error"] = False  # written before the option existed (or while it defaulted to False)
+        if "fill_discount" not in task:  # written before the option existed: the undiscounted fill, gamma 0.8
+            task["fill_discount"] = 1.0
+            saved.setdefault("gamma", 0.8)
         saved["task"] = task
         return cls.from_options(saved)
