@@ -91,12 +91,31 @@ def test_training_windows_count_episodes_success_and_failures_per_window(tmp_pat
         failure = "slip" if i % 4 == 0 else "no_grasp" if step > 30_000 and i % 2 else ""
         lines.append(f"{step},{int(not failure)},1.0,20,{failure}")
     (run / "episodes.csv").write_text("\n".join(lines) + "\n")
-    result = json.loads(_script("training_windows.py", run, "--window", "30000:40000").stdout)["run_seed0"]
+    result = json.loads(_script("training_windows.py", run, "--window", "20000:30000", "--window", "30000:40000",
+                                "--tau", "0.72").stdout)["run_seed0"]
     assert result["steps"] == 40_000 and result["episodes"] == 400
     assert result["rolling_success_100"] == {"20k": 0.75, "40k": 0.25}
+    # S(n) >= 0.75 at every 1k point up to 30k; at 31k the window holds 70 successes of 100, below 0.72
+    assert result["longest_stretch_at_or_above_tau_steps"] == 30_000
+    assert result["windows"]["20k-30k"]["share_of_S_at_or_above_tau"] == 1.0
     window = result["windows"]["30k-40k"]
-    assert window == {"episodes": 100, "mean_success": 0.25, "failures": {"no_grasp": 50, "slip": 25}}
+    assert window == {"episodes": 100, "mean_success": 0.25, "failures": {"no_grasp": 50, "slip": 25},
+                      "share_of_S_at_or_above_tau": 0.0}
+    bad_tau = _script("training_windows.py", run, "--tau", "1.5", check=False)
+    assert bad_tau.returncode != 0 and "--tau must lie in (0, 1]" in bad_tau.stderr
     bad = _script("training_windows.py", run, "--window", "5:1", check=False)
     assert bad.returncode != 0 and "FROM < TO" in bad.stderr
     missing = _script("training_windows.py", tmp_path, check=False)
     assert missing.returncode != 0 and "no episodes.csv" in missing.stderr
+
+
+def test_training_windows_adds_the_last_100k_only_when_no_given_window_reaches_the_end(tmp_path):
+    run = tmp_path / "run_seed1"
+    run.mkdir()
+    # the last episode ends 8 steps short of 250k, as vectorized runs do
+    lines = ["step,success,return,length,failure"] + [f"{min(1000 * i, 249_992)},1,1.0,20," for i in range(1, 251)]
+    (run / "episodes.csv").write_text("\n".join(lines) + "\n")
+    default = json.loads(_script("training_windows.py", run).stdout)["run_seed1"]["windows"]
+    assert list(default) == ["70k-100k", "149k-249k"]
+    given = json.loads(_script("training_windows.py", run, "--window", "150000:250000").stdout)["run_seed1"]["windows"]
+    assert list(given) == ["150k-250k"]
