@@ -34,6 +34,7 @@ def _rows(path):
     ("target_entropy", float("nan"), "target_entropy"),
     ("e_scale", 0.0, "e_scale"),
     ("e_scale", float("nan"), "e_scale"),
+    ("e_inputs", "actor", "e_inputs"),
 ])
 def test_bad_training_config_names_the_field(field, value, match):
     with pytest.raises(ValueError, match=match):
@@ -48,6 +49,13 @@ def test_visual_variant_refuses_n_step_returns():
 def test_e_scale_is_for_latent_env_only():
     with pytest.raises(ValueError, match="e_scale 0.25 is for the latent_env variant only"):
         TrainConfig(variant="latent", e_scale=0.25)
+
+
+def test_e_inputs_critic_is_for_latent_env_only_and_names_its_arm():
+    with pytest.raises(ValueError, match="e_inputs 'critic' is for the latent_env variant only"):
+        TrainConfig(variant="latent", e_inputs="critic")
+    assert TrainConfig(variant="latent_env", e_inputs="critic").label == "latent_env (e to critic only)"
+    assert TrainConfig(variant="latent_env").label == "latent_env"
 
 
 def test_scaled_context_multiplies_only_the_e_block():
@@ -166,6 +174,44 @@ def test_e_scale_reaches_actor_and_critics_and_survives_save_and_load(tmp_path, 
                        atol=1e-6)
     assert not np.allclose(model.predict(obs, deterministic=True)[0], plain.predict(obs, deterministic=True)[0],
                            atol=1e-6)
+
+
+def test_e_to_critic_only_hides_e_from_the_actor_and_not_from_the_critics(tmp_path, grammar_dir):
+    from adaptgrasp.learning.context import CriticOnlyContextPolicy
+
+    out = tmp_path / "run"
+    config = TrainConfig(variant="latent_env", total_steps=300, e_inputs="critic", grammar=str(grammar_dir),
+                         **{**TINY, "demo_episodes": 0})
+    train(out, config, progress=False)
+    model = load_policy(out)
+    assert isinstance(model.policy, CriticOnlyContextPolicy)
+    assert torch.equal(model.actor.features_extractor.scale[-8:], torch.zeros(8))
+    for extractor in (model.critic.features_extractor, model.critic_target.features_extractor):
+        assert torch.equal(extractor.scale[-8:], torch.full((8,), 0.25))
+    # the trained actor ignores e: any e gives the same actions; the critics do not
+    obs = np.random.default_rng(2).normal(size=(8, model.observation_space.shape[0])).astype(np.float32)
+    other_e = obs.copy()
+    other_e[:, -8:] = np.random.default_rng(3).uniform(-1, 1, size=(8, 8))
+    assert np.array_equal(model.predict(obs, deterministic=True)[0], model.predict(other_e, deterministic=True)[0])
+    actions = torch.as_tensor(model.predict(obs, deterministic=True)[0])
+    with torch.no_grad():
+        q = model.critic(torch.as_tensor(obs), actions)[0]
+        q_other = model.critic(torch.as_tensor(other_e), actions)[0]
+    assert not torch.allclose(q, q_other)
+    # a resumed run keeps the asymmetric policy
+    model = restore(latest_checkpoint(out))
+    assert isinstance(model.policy, CriticOnlyContextPolicy)
+
+
+def test_critic_only_context_policy_refuses_a_shared_extractor():
+    from stable_baselines3.common.utils import ConstantSchedule
+
+    from adaptgrasp.learning.context import CriticOnlyContextPolicy, ScaledContext
+
+    box = spaces.Box(-1, 1, (12,), np.float32)
+    with pytest.raises(ValueError, match="share_features_extractor=False"):
+        CriticOnlyContextPolicy(box, spaces.Box(-1, 1, (4,), np.float32), ConstantSchedule(3e-4),
+                                features_extractor_class=ScaledContext, share_features_extractor=True)
 
 
 def test_visual_update_trains_one_shared_cnn_through_the_critic_loss(tmp_path):

@@ -122,6 +122,10 @@ class TrainConfig:
     0.74 rolling success at 40k and to latent's level on every evaluation shift but the slippery-heavy corner. 1 is
     the paper's plain input (the default before this option, so runs saved without it read as 1). The observation
     itself (what evaluation shifts and records) keeps e unscaled."""
+    e_inputs: Literal["both", "critic"] = "both"
+    """Which latent_env networks read e: 'both' (actor and critics, Eq. obs_latent_env) or 'critic' (the actor sees
+    e multiplied by 0, so it acts on [z_0 || p_t] like latent; an asymmetric ablation,
+    `adaptgrasp.learning.context.CriticOnlyContextPolicy`)."""
     visual_features: int = 32
     """d_v of the visual variant's CNN."""
     eval_every: int = 20_000
@@ -139,6 +143,10 @@ class TrainConfig:
             raise ValueError(f"train.z_encoder must be 'own' or 'latent', got {self.z_encoder!r}")
         if self.z_encoder != "own" and self.variant != "latent_env":
             raise ValueError(f"train.z_encoder {self.z_encoder!r} is for the latent_env variant only")
+        if self.e_inputs not in ("both", "critic"):
+            raise ValueError(f"train.e_inputs must be 'both' or 'critic', got {self.e_inputs!r}")
+        if self.e_inputs != "both" and self.variant != "latent_env":
+            raise ValueError(f"train.e_inputs {self.e_inputs!r} is for the latent_env variant only")
         if self.task.fill_discount is None:  # resolved here too: a saved config names the reward its run had
             object.__setattr__(self, "task", dataclasses.replace(self.task, fill_discount=self.gamma))
         if self.e_scale is None:  # resolved here, so a saved config names the factor its run used
@@ -183,6 +191,7 @@ class TrainConfig:
             [f"fill_discount {fill:g}"]
         options = ([f"z_encoder {self.z_encoder}"] if self.z_encoder != "own" else []) + \
             ([f"e_scale {self.e_scale:g}"] if self.e_scale != default_scale else []) + \
+            (["e to critic only"] if self.e_inputs == "critic" else []) + \
             ([] if self.task.setpoint_error else ["no setpoint_error"]) + \
             ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + fill_option
         return self.variant + (f" ({', '.join(options)})" if options else "")

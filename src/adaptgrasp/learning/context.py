@@ -5,6 +5,11 @@ Why: e holds 8 entries of std ~0.58, z_0 32 entries of std ~0.26 (measured over 
 of the input variance (2.56; z_0 1.80, p_t 1.43), more than z_0, though most of its entries barely change what a
 good grasp is. A factor below 1 starts the networks close to the latent variant's and makes the e weights grow
 (Adam moves every weight by about the same step) only as far as the losses ask for.
+
+`CriticOnlyContextPolicy` is the asymmetric ablation: the critics read e (scaled as above), the actor reads it
+multiplied by 0, so its policy is a function of [z_0 || p_t] alone, like latent's (a zero input gets zero gradient,
+so the actor's e weights never move from their initialisation and never matter). It asks whether e helps as
+information for the value estimate even where it slows the policy's own learning.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.preprocessing import get_flattened_obs_dim
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.sac.policies import Actor, SACPolicy
 
 
 class ScaledContext(BaseFeaturesExtractor):
@@ -29,3 +35,22 @@ class ScaledContext(BaseFeaturesExtractor):
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         return observations.flatten(1).float() * self.scale
+
+
+class CriticOnlyContextPolicy(SACPolicy):
+    """SB3's SAC policy whose actor gets a ScaledContext with e_scale 0 (e hidden from it) and whose critics get the
+    configured one. Needs ScaledContext as features_extractor_class and separate extractors."""
+
+    def __init__(self, *args, **kwargs):
+        if kwargs.get("share_features_extractor"):
+            raise ValueError("CriticOnlyContextPolicy needs share_features_extractor=False (the actor's extractor "
+                             "hides e, the critics' does not)")
+        if kwargs.get("features_extractor_class") is not ScaledContext:
+            raise ValueError("CriticOnlyContextPolicy needs features_extractor_class=ScaledContext")
+        super().__init__(*args, **kwargs)
+
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> Actor:
+        if features_extractor is None:
+            kwargs = dict(self.features_extractor_kwargs, e_scale=0.0)
+            features_extractor = ScaledContext(self.observation_space, **kwargs)
+        return super().make_actor(features_extractor)

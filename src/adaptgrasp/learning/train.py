@@ -72,12 +72,14 @@ def build_model(config: TrainConfig, env):
         policy_kwargs.update(features_extractor_class=SnapshotCNN,
                              features_extractor_kwargs={"features_dim": config.visual_features})
         extra["replay_buffer_class"] = SnapshotReplayBuffer
-    elif config.e_scale != 1.0:
-        from adaptgrasp.learning.context import ScaledContext
+    elif config.e_scale != 1.0 or config.e_inputs == "critic":
+        from adaptgrasp.learning.context import CriticOnlyContextPolicy, ScaledContext
         from adaptgrasp.sim.physics import PARAM_NAMES
 
         policy_kwargs.update(features_extractor_class=ScaledContext,
                              features_extractor_kwargs={"e_dims": len(PARAM_NAMES), "e_scale": config.e_scale})
+        if config.e_inputs == "critic":
+            policy = CriticOnlyContextPolicy
     return learner(policy, env,
                learning_rate=config.learning_rate, buffer_size=config.buffer_size,
                learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
