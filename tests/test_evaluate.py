@@ -7,7 +7,6 @@ import pytest
 
 from adaptgrasp.evaluation.evaluate import (
     STALL_TOLERANCE,
-    ContextShift,
     EvalSpec,
     _tail_motion,
     evaluate_run,
@@ -16,7 +15,7 @@ from adaptgrasp.evaluation.evaluate import (
     run_episodes,
     summarize,
 )
-from adaptgrasp.learning.variants import make_variant_env
+from adaptgrasp.learning.variants import ContextShift, make_variant_env
 from adaptgrasp.sim.physics import PARAM_NAMES
 from adaptgrasp.sim.task import TaskConfig
 

@@ -81,6 +81,28 @@ def test_latent_env_with_the_e_free_encoder_is_latent_plus_e(grammar_dir):
         TrainConfig(variant="latent", z_encoder="latent")
 
 
+def test_stale_e_shows_each_episode_the_previous_episodes_e(grammar_dir):
+    """The e_observed control: the e block (and the encoder's e) of episode k is episode k-1's true e."""
+    from adaptgrasp.learning.config import TrainConfig
+
+    env = make_variant_env("latent_env", grammar_dir=str(grammar_dir), e_observed="stale")
+    true_e = []
+    for k in range(3):
+        obs, info = env.reset(seed=20 + k)
+        true_e.append(info["e_true"])
+        assert np.allclose(obs[-8:], true_e[k - 1] if k else true_e[0])
+        assert np.array_equal(info["e"], obs[-8:])
+        obs, *_, info = env.step(np.zeros(env.action_space.shape, np.float32))
+        assert np.allclose(obs[-8:], true_e[k - 1] if k else true_e[0])
+    assert not np.allclose(true_e[1], true_e[2])
+    env.close()
+    assert TrainConfig(variant="latent_env", e_observed="stale").label == "latent_env (stale e)"
+    with pytest.raises(ValueError, match="e_observed 'stale' is for the latent_env variant only"):
+        TrainConfig(variant="latent", e_observed="stale")
+    with pytest.raises(ValueError, match="e_observed must be 'true' or 'stale'"):
+        make_variant_env("latent_env", grammar_dir=str(grammar_dir), e_observed="noise")
+
+
 def test_e_scale_defaults_per_variant_and_is_saved_resolved():
     from adaptgrasp.learning.config import TrainConfig
 

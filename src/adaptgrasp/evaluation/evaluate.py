@@ -28,7 +28,6 @@ from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 
 from adaptgrasp.metrics import bootstrap_ci
@@ -193,47 +192,6 @@ class EvalSpec:
         return overrides
 
 
-class ContextShift(gym.Wrapper):
-    """Changes the e the policy sees (observation and the reset info the encoder reads); the true e stays in
-    info["e_true"]."""
-
-    def __init__(self, env, noise: float, mode: str, seed: int, claim: dict[str, float] | None = None):
-        super().__init__(env)
-        self.noise, self.mode, self.claim = noise, mode, dict(claim or {})
-        self.rng = np.random.default_rng(seed)
-        self._previous = None
-        self._seen = None
-
-    def _shifted(self, e: np.ndarray) -> np.ndarray:
-        if self.mode == "zero":
-            seen = np.zeros_like(e)
-        elif self.mode == "stale":
-            seen = self._previous if self._previous is not None else e
-        elif self.claim:
-            from adaptgrasp.sim.physics import normalize
-
-            base = self.env.unwrapped
-            seen, _ = normalize(base.params.replace(**self.claim), base.config.normalization_ranges)
-        else:
-            seen = e
-        if self.noise > 0:
-            seen = np.clip(seen + self.rng.normal(0.0, self.noise, e.shape), -1.0, 1.0)
-        return np.asarray(seen, np.float32)
-
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        true = np.asarray(info["e"], np.float32)
-        self._seen = self._shifted(true)
-        self._previous = true
-        info["e_true"], info["e"] = true, self._seen.copy()
-        return {**obs, "e": self._seen.copy()}, info
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        info["e_true"], info["e"] = info["e"], self._seen.copy()
-        return {**obs, "e": self._seen.copy()}, reward, terminated, truncated, info
-
-
 def _camera(info: dict) -> dict | None:
     snapshot = info.get("snapshot")
     if snapshot is None:
@@ -341,7 +299,7 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
     and out_dir/summary.json (an existing non-empty out_dir is refused: results are never overwritten)."""
     from adaptgrasp.learning.config import TrainConfig
     from adaptgrasp.learning.train import load_policy
-    from adaptgrasp.learning.variants import make_variant_env
+    from adaptgrasp.learning.variants import ContextShift, make_variant_env
 
     run, out = Path(run_dir), Path(out_dir)
     config_path = run / "config.json"
@@ -359,6 +317,7 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
     torch.set_num_threads(1)  # one observation at a time: more threads only contend with parallel evaluations
     policy = load_policy(run)
     env = make_variant_env(config.variant, task_config, grammar, encoder=config.encoder_artifact,
+                           e_observed=config.e_observed,
                            inner=lambda e: ContextShift(e, spec.e_noise, spec.e_mode, spec.seed,
                                                         parse_physics(spec.e_claim)[0]))
     try:

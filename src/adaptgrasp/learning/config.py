@@ -126,6 +126,10 @@ class TrainConfig:
     """Which latent_env networks read e: 'both' (actor and critics, Eq. obs_latent_env) or 'critic' (the actor sees
     e multiplied by 0, so it acts on [z_0 || p_t] like latent; an asymmetric ablation,
     `adaptgrasp.learning.context.CriticOnlyContextPolicy`)."""
+    e_observed: Literal["true", "stale"] = "true"
+    """The e latent_env sees, in the observation and in its encoder: 'true', or 'stale' (every episode sees the
+    previous episode's e, drawn independently of its own physics: a control that keeps e's marginal distribution
+    and removes its content, to tell what the 8 extra inputs cost from what their information is worth)."""
     visual_features: int = 32
     """d_v of the visual variant's CNN."""
     eval_every: int = 20_000
@@ -147,6 +151,10 @@ class TrainConfig:
             raise ValueError(f"train.e_inputs must be 'both' or 'critic', got {self.e_inputs!r}")
         if self.e_inputs != "both" and self.variant != "latent_env":
             raise ValueError(f"train.e_inputs {self.e_inputs!r} is for the latent_env variant only")
+        if self.e_observed not in ("true", "stale"):
+            raise ValueError(f"train.e_observed must be 'true' or 'stale', got {self.e_observed!r}")
+        if self.e_observed != "true" and self.variant != "latent_env":
+            raise ValueError(f"train.e_observed {self.e_observed!r} is for the latent_env variant only")
         if self.task.fill_discount is None:  # resolved here too: a saved config names the reward its run had
             object.__setattr__(self, "task", dataclasses.replace(self.task, fill_discount=self.gamma))
         if self.e_scale is None:  # resolved here, so a saved config names the factor its run used
@@ -192,6 +200,7 @@ class TrainConfig:
         options = ([f"z_encoder {self.z_encoder}"] if self.z_encoder != "own" else []) + \
             ([f"e_scale {self.e_scale:g}"] if self.e_scale != default_scale else []) + \
             (["e to critic only"] if self.e_inputs == "critic" else []) + \
+            (["stale e"] if self.e_observed == "stale" else []) + \
             ([] if self.task.setpoint_error else ["no setpoint_error"]) + \
             ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + fill_option
         return self.variant + (f" ({', '.join(options)})" if options else "")

@@ -180,6 +180,47 @@ class StateObservation(gym.Wrapper):
 _ENCODERS: dict = {}
 
 
+class ContextShift(gym.Wrapper):
+    """Changes the e the policy sees (observation and the reset info the encoder reads); the true e stays in
+    info["e_true"]."""
+
+    def __init__(self, env, noise: float, mode: str, seed: int, claim: dict[str, float] | None = None):
+        super().__init__(env)
+        self.noise, self.mode, self.claim = noise, mode, dict(claim or {})
+        self.rng = np.random.default_rng(seed)
+        self._previous = None
+        self._seen = None
+
+    def _shifted(self, e: np.ndarray) -> np.ndarray:
+        if self.mode == "zero":
+            seen = np.zeros_like(e)
+        elif self.mode == "stale":
+            seen = self._previous if self._previous is not None else e
+        elif self.claim:
+            from adaptgrasp.sim.physics import normalize
+
+            base = self.env.unwrapped
+            seen, _ = normalize(base.params.replace(**self.claim), base.config.normalization_ranges)
+        else:
+            seen = e
+        if self.noise > 0:
+            seen = np.clip(seen + self.rng.normal(0.0, self.noise, e.shape), -1.0, 1.0)
+        return np.asarray(seen, np.float32)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        true = np.asarray(info["e"], np.float32)
+        self._seen = self._shifted(true)
+        self._previous = true
+        info["e_true"], info["e"] = true, self._seen.copy()
+        return {**obs, "e": self._seen.copy()}, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info["e_true"], info["e"] = info["e"], self._seen.copy()
+        return {**obs, "e": self._seen.copy()}, reward, terminated, truncated, info
+
+
 def _encoder(path: Path):
     """One frozen encoder per artifact per process (workers build many environments)."""
     from adaptgrasp.grammar.encoder import GrammarEncoder
@@ -201,11 +242,17 @@ def variant_task_config(variant: str, config: TaskConfig | None = None) -> TaskC
 
 
 def make_variant_env(variant: str, task: TaskConfig | None = None, grammar_dir: str | None = None,
-                     image_size: int = IMAGE_SIZE, inner=None, encoder: str | None = None) -> gym.Env:
+                     image_size: int = IMAGE_SIZE, inner=None, encoder: str | None = None,
+                     e_observed: str = "true") -> gym.Env:
     """One GraspLift environment seen through `variant` (importable and picklable, for worker processes).
     inner: an optional wrapper applied to the task before the variant's (e.g. evaluation's context shift);
-    encoder: the grammar artifact z_0 comes from (default: the variant's own; see TrainConfig.z_encoder)."""
+    encoder: the grammar artifact z_0 comes from (default: the variant's own; see TrainConfig.z_encoder);
+    e_observed: 'stale' shows every episode the previous episode's e (see TrainConfig.e_observed)."""
     env = GraspLiftEnv(variant_task_config(variant, task))
+    if e_observed == "stale":
+        env = ContextShift(env, 0.0, "stale", 0)
+    elif e_observed != "true":
+        raise ValueError(f"e_observed must be 'true' or 'stale', got {e_observed!r}")
     if inner is not None:
         env = inner(env)
     if variant == "state":
