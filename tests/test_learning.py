@@ -176,7 +176,7 @@ def test_e_scale_reaches_actor_and_critics_and_survives_save_and_load(tmp_path, 
                            atol=1e-6)
 
 
-def test_e_to_critic_only_hides_e_from_the_actor_and_not_from_the_critics(tmp_path, grammar_dir):
+def test_e_to_critic_only_hides_the_e_block_from_the_actor_and_not_from_the_critics(tmp_path, grammar_dir):
     from adaptgrasp.learning.context import CriticOnlyContextPolicy
 
     out = tmp_path / "run"

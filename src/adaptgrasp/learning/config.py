@@ -123,9 +123,10 @@ class TrainConfig:
     the paper's plain input (the default before this option, so runs saved without it read as 1). The observation
     itself (what evaluation shifts and records) keeps e unscaled."""
     e_inputs: Literal["both", "critic"] = "both"
-    """Which latent_env networks read e: 'both' (actor and critics, Eq. obs_latent_env) or 'critic' (the actor sees
-    e multiplied by 0, so it acts on [z_0 || p_t] like latent; an asymmetric ablation,
-    `adaptgrasp.learning.context.CriticOnlyContextPolicy`)."""
+    """Which latent_env networks read the e block: 'both' (actor and critics, Eq. obs_latent_env) or 'critic' (the
+    actor sees it multiplied by 0 and acts on [z_0 || p_t]; an asymmetric ablation,
+    `adaptgrasp.learning.context.CriticOnlyContextPolicy`). latent_env's own z_0 carries e too (measured: told a
+    wrong e, the 'critic' arm loses as much as the default), so z_encoder='latent' hides e from the actor entirely."""
     e_observed: Literal["true", "stale"] = "true"
     """The e latent_env sees, in the observation and in its encoder: 'true', or 'stale' (every episode sees the
     previous episode's e, drawn independently of its own physics: a control that keeps e's marginal distribution

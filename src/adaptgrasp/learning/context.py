@@ -6,10 +6,11 @@ of the input variance (2.56; z_0 1.80, p_t 1.43), more than z_0, though most of 
 good grasp is. A factor below 1 starts the networks close to the latent variant's and makes the e weights grow
 (Adam moves every weight by about the same step) only as far as the losses ask for.
 
-`CriticOnlyContextPolicy` is the asymmetric ablation: the critics read e (scaled as above), the actor reads it
-multiplied by 0, so its policy is a function of [z_0 || p_t] alone, like latent's (a zero input gets zero gradient,
-so the actor's e weights never move from their initialisation and never matter). It asks whether e helps as
-information for the value estimate even where it slows the policy's own learning.
+`CriticOnlyContextPolicy` is the asymmetric ablation: the critics read the e block (scaled as above), the actor reads
+it multiplied by 0, so its policy is a function of [z_0 || p_t] alone (a zero input gets zero gradient, so the actor's
+e weights never move from their initialisation and never matter). latent_env's own z_0 still carries e (its fusion
+model had e injected), so only with the e-free encoder (TrainConfig.z_encoder = 'latent') is the actor's input
+exactly latent's and e the critics' alone.
 """
 
 from __future__ import annotations
