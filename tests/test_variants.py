@@ -96,6 +96,16 @@ def test_stale_e_shows_each_episode_the_previous_episodes_e(grammar_dir):
         assert np.allclose(obs[-8:], true_e[k - 1] if k else true_e[0])
     assert not np.allclose(true_e[1], true_e[2])
     env.close()
+    # the encoder reads the stale e too: latent_env's z_0 (its fusion model takes e) differs from the true-e one
+    stale, plain = (make_variant_env("latent_env", grammar_dir=str(grammar_dir), e_observed=mode)
+                    for mode in ("stale", "true"))
+    stale.reset(seed=20)
+    a, _ = stale.reset(seed=21)
+    b, _ = plain.reset(seed=21)
+    assert not np.allclose(a[:32], b[:32])  # z_0 encoded with episode 20's e
+    assert np.array_equal(a[32:-8], b[32:-8])  # same episode: same p_t
+    stale.close()
+    plain.close()
     assert TrainConfig(variant="latent_env", e_observed="stale").label == "latent_env (stale e)"
     with pytest.raises(ValueError, match="e_observed 'stale' is for the latent_env variant only"):
         TrainConfig(variant="latent", e_observed="stale")
