@@ -35,6 +35,7 @@ def _rows(path):
     ("e_scale", 0.0, "e_scale"),
     ("e_scale", float("nan"), "e_scale"),
     ("e_inputs", "actor", "e_inputs"),
+    ("e_inputs", "gate", "'both', 'critic' or 'gated'"),
 ])
 def test_bad_training_config_names_the_field(field, value, match):
     with pytest.raises(ValueError, match=match):
@@ -201,6 +202,40 @@ def test_e_to_critic_only_hides_the_e_block_from_the_actor_and_not_from_the_crit
     # a resumed run keeps the asymmetric policy
     model = restore(latest_checkpoint(out))
     assert isinstance(model.policy, CriticOnlyContextPolicy)
+
+
+def test_gated_e_starts_closed_for_the_actor_opens_by_training_and_survives_resume(tmp_path, grammar_dir):
+    from adaptgrasp.learning.context import GatedContextPolicy
+    from adaptgrasp.learning.train import build_model, make_vec_env
+
+    config = TrainConfig(variant="latent_env", total_steps=300, e_inputs="gated", z_encoder="latent",
+                         grammar=str(grammar_dir), **{**TINY, "demo_episodes": 0})
+    assert config.label == "latent_env (z_encoder latent, e gated into actor)"
+    env = make_vec_env(config, 0, n_envs=1, subprocess=False)
+    fresh = build_model(config, env)
+    env.close()
+    obs = np.random.default_rng(2).normal(size=(8, fresh.observation_space.shape[0])).astype(np.float32)
+    other_e = obs.copy()
+    other_e[:, -8:] = np.random.default_rng(3).uniform(-1, 1, size=(8, 8))
+    # at the start the actor ignores e (gate 0), the critics do not, and the gate is one of the actor's parameters
+    gate = fresh.actor.features_extractor.gate
+    assert gate.item() == 0.0
+    assert any(p is gate for group in fresh.actor.optimizer.param_groups for p in group["params"])
+    assert np.array_equal(fresh.predict(obs, deterministic=True)[0], fresh.predict(other_e, deterministic=True)[0])
+    actions = torch.as_tensor(fresh.predict(obs, deterministic=True)[0])
+    with torch.no_grad():
+        assert not torch.allclose(fresh.critic(torch.as_tensor(obs), actions)[0],
+                                  fresh.critic(torch.as_tensor(other_e), actions)[0])
+    # the actor loss opens it: after training the actor reads e
+    out = tmp_path / "run"
+    train(out, config, progress=False)
+    model = load_policy(out)
+    assert isinstance(model.policy, GatedContextPolicy)
+    assert model.actor.features_extractor.gate.item() != 0.0
+    assert not np.array_equal(model.predict(obs, deterministic=True)[0], model.predict(other_e, deterministic=True)[0])
+    resumed = restore(latest_checkpoint(out))
+    assert isinstance(resumed.policy, GatedContextPolicy)
+    assert resumed.actor.features_extractor.gate.item() == model.actor.features_extractor.gate.item()
 
 
 def test_critic_only_context_policy_refuses_a_shared_extractor():

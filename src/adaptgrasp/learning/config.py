@@ -122,11 +122,13 @@ class TrainConfig:
     0.74 rolling success at 40k and to latent's level on every evaluation shift but the slippery-heavy corner. 1 is
     the paper's plain input (the default before this option, so runs saved without it read as 1). The observation
     itself (what evaluation shifts and records) keeps e unscaled."""
-    e_inputs: Literal["both", "critic"] = "both"
-    """Which latent_env networks read the e block: 'both' (actor and critics, Eq. obs_latent_env) or 'critic' (the
+    e_inputs: Literal["both", "critic", "gated"] = "both"
+    """How the latent_env networks read the e block: 'both' (actor and critics, Eq. obs_latent_env), 'critic' (the
     actor sees it multiplied by 0 and acts on [z_0 || p_t]; an asymmetric ablation,
-    `adaptgrasp.learning.context.CriticOnlyContextPolicy`). latent_env's own z_0 carries e too (measured: told a
-    wrong e, the 'critic' arm loses as much as the default), so z_encoder='latent' hides e from the actor entirely."""
+    `adaptgrasp.learning.context.CriticOnlyContextPolicy`) or 'gated' (the critics as in 'both', the actor through a
+    learned scalar gate that starts at 0: it starts on [z_0 || p_t] and lets e in as far as its loss asks;
+    `GatedContextPolicy`). latent_env's own z_0 carries e too (measured: told a wrong e, the 'critic' arm loses as
+    much as the default), so only with z_encoder='latent' does the actor start from latent's input."""
     e_observed: Literal["true", "stale"] = "true"
     """The e latent_env sees, in the observation and in its encoder: 'true', or 'stale' (every episode sees the
     previous episode's e, drawn independently of its own physics: a control that keeps e's marginal distribution
@@ -148,8 +150,8 @@ class TrainConfig:
             raise ValueError(f"train.z_encoder must be 'own' or 'latent', got {self.z_encoder!r}")
         if self.z_encoder != "own" and self.variant != "latent_env":
             raise ValueError(f"train.z_encoder {self.z_encoder!r} is for the latent_env variant only")
-        if self.e_inputs not in ("both", "critic"):
-            raise ValueError(f"train.e_inputs must be 'both' or 'critic', got {self.e_inputs!r}")
+        if self.e_inputs not in ("both", "critic", "gated"):
+            raise ValueError(f"train.e_inputs must be 'both', 'critic' or 'gated', got {self.e_inputs!r}")
         if self.e_inputs != "both" and self.variant != "latent_env":
             raise ValueError(f"train.e_inputs {self.e_inputs!r} is for the latent_env variant only")
         if self.e_observed not in ("true", "stale"):
@@ -201,6 +203,7 @@ class TrainConfig:
         options = ([f"z_encoder {self.z_encoder}"] if self.z_encoder != "own" else []) + \
             ([f"e_scale {self.e_scale:g}"] if self.e_scale != default_scale else []) + \
             (["e to critic only"] if self.e_inputs == "critic" else []) + \
+            (["e gated into actor"] if self.e_inputs == "gated" else []) + \
             (["stale e"] if self.e_observed == "stale" else []) + \
             ([] if self.task.setpoint_error else ["no setpoint_error"]) + \
             ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + fill_option

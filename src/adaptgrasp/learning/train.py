@@ -72,14 +72,13 @@ def build_model(config: TrainConfig, env):
         policy_kwargs.update(features_extractor_class=SnapshotCNN,
                              features_extractor_kwargs={"features_dim": config.visual_features})
         extra["replay_buffer_class"] = SnapshotReplayBuffer
-    elif config.e_scale != 1.0 or config.e_inputs == "critic":
-        from adaptgrasp.learning.context import CriticOnlyContextPolicy, ScaledContext
+    elif config.e_scale != 1.0 or config.e_inputs != "both":
+        from adaptgrasp.learning.context import CriticOnlyContextPolicy, GatedContextPolicy, ScaledContext
         from adaptgrasp.sim.physics import PARAM_NAMES
 
         policy_kwargs.update(features_extractor_class=ScaledContext,
                              features_extractor_kwargs={"e_dims": len(PARAM_NAMES), "e_scale": config.e_scale})
-        if config.e_inputs == "critic":
-            policy = CriticOnlyContextPolicy
+        policy = {"both": policy, "critic": CriticOnlyContextPolicy, "gated": GatedContextPolicy}[config.e_inputs]
     return learner(policy, env,
                learning_rate=config.learning_rate, buffer_size=config.buffer_size,
                learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
@@ -215,6 +214,9 @@ class _Monitor(BaseCallback):
             for key in ("success_once", "success_at_end", "mean_reward"):
                 self.logger.record(f"eval/{key}", result[key])
             _append_csv(self.out / "eval.csv", EVAL_FIELDS, [{"step": step, **result}])
+            gate = getattr(self.model.actor.features_extractor, "gate", None)
+            if gate is not None:  # e_inputs 'gated': how far the actor has let e in
+                self.logger.record("train/actor_e_gate", gate.item())
             self.next_eval += self.config.eval_every
         if step >= self.next_checkpoint:
             self.checkpoint_due = True
