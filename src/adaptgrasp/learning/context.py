@@ -36,6 +36,7 @@ class ScaledContext(BaseFeaturesExtractor):
         if not 0 < e_dims <= size:
             raise ValueError(f"e_dims must lie in [1, {size}], got {e_dims}")
         super().__init__(observation_space, size)
+        self.e_dims = e_dims
         scale = torch.ones(size)
         scale[size - e_dims:] = e_scale
         self.register_buffer("scale", scale)
@@ -49,7 +50,6 @@ class GatedContext(ScaledContext):
 
     def __init__(self, observation_space: spaces.Box, e_dims: int = 8, e_scale: float = 1.0):
         super().__init__(observation_space, e_dims, e_scale)
-        self.e_dims = e_dims
         self.gate = torch.nn.Parameter(torch.zeros(()))
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
