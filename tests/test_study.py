@@ -1,10 +1,11 @@
 """`adaptgrasp study`: a TOML grid of training and evaluation jobs on local Ray; a rerun does no work."""
 
 import json
+import os
 
 import pytest
 
-from adaptgrasp.study import load_study, run_study
+from adaptgrasp.study import _init_ray, load_study, run_study
 
 STUDY = """
 [train]
@@ -75,3 +76,17 @@ def test_study_training_jobs_take_each_variants_defaults_and_the_given_options(t
     assert jobs["latent_env"].e_scale == 0.25 and jobs["latent"].e_scale == 1.0
     assert all(c.seed == 3 and c.total_steps == 500 and c.net_arch == (16, 16) for c in jobs.values())
     assert all(c.task.horizon == 30 and c.task.randomize_physics for c in jobs.values())
+
+
+def test_local_ray_workers_run_at_the_callers_niceness_not_rays_15(monkeypatch):
+    # Ray's default niceness starves study jobs beside any other process on the machine
+    import ray
+
+    monkeypatch.delenv("RAY_worker_niceness", raising=False)
+    _init_ray(None)
+    try:
+        worker = ray.get(ray.remote(lambda: os.nice(0)).remote())
+    finally:
+        ray.shutdown()
+    assert worker == os.nice(0)
+    assert "RAY_worker_niceness" not in os.environ  # the caller's environment is left as it was

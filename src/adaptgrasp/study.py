@@ -16,8 +16,9 @@
     episodes = 100
 
 Local Ray by default (one machine; a training job takes `train_cpus` cores and as many torch threads, an evaluation
-`eval_cpus`; on 2 cores `train_cpus = 1` trains two runs side by side, ~1.4x the steps/s of one), or a Ray
-cluster with `--address`; the driver writes nothing but the folders' results. A job whose result exists is skipped
+`eval_cpus`; on 2 cores `train_cpus = 1` trains two runs side by side, ~1.4x the steps/s of one), or a Ray cluster
+with `--address`; local workers run at the caller's niceness, not Ray's 15, so a study shares the machine fairly with
+a training run beside it. The driver writes nothing but the folders' results. A job whose result exists is skipped
 before anything is submitted (a training run is finished when final/model.zip and summary.json exist with its step
 count; an evaluation when its summary.json exists), and an interrupted training run resumes from its checkpoint. At
 the end `robustness/` holds the report over every evaluation.
@@ -145,6 +146,29 @@ def _eval_job(cwd: str, run: str, out: str, spec: EvalSpec, _after=None) -> str:
     return out
 
 
+def _init_ray(address: str | None) -> None:
+    """Connect to the cluster at `address`, or start local Ray whose workers run at this process's niceness.
+
+    Ray's default worker niceness is 15: beside a training run started by hand, two evaluation jobs got ~6 % of a
+    core each (measured on the 2-core machine), so a study crawled until the other run ended. Set
+    RAY_worker_niceness=15 to keep a local study in the background on purpose."""
+    import os
+
+    import ray
+
+    if address:
+        ray.init(address=address, log_to_driver=False)
+        return
+    unset = "RAY_worker_niceness" not in os.environ
+    if unset:
+        os.environ["RAY_worker_niceness"] = "0"  # read by the raylet that ray.init starts
+    try:
+        ray.init(include_dashboard=False, log_to_driver=False, object_store_memory=100 * 1024**2)
+    finally:
+        if unset:
+            del os.environ["RAY_worker_niceness"]
+
+
 def run_study(path, out=None, address: str | None = None) -> dict:
     """Run the study's unfinished jobs on Ray; returns {"done": [folders run now], "skipped": [...], "report"}."""
     study = load_study(path, out)
@@ -156,10 +180,7 @@ def run_study(path, out=None, address: str | None = None) -> dict:
 
         started_here = not ray.is_initialized()
         if started_here:
-            if address:
-                ray.init(address=address, log_to_driver=False)
-            else:
-                ray.init(include_dashboard=False, log_to_driver=False, object_store_memory=100 * 1024**2)
+            _init_ray(address)
         try:
             train_task = ray.remote(num_cpus=study["train_cpus"], max_retries=0)(_train_job)
             eval_task = ray.remote(num_cpus=study["eval_cpus"], max_retries=0)(_eval_job)
