@@ -32,6 +32,8 @@ def test_seeded_runs_are_reproducible_and_match_plain_envs(pair):
         np.testing.assert_array_equal(oa["p"], ob["p"])
         np.testing.assert_array_equal(ra, rb)
         np.testing.assert_array_equal(da, db)
+        assert [i["failure"] for i in ia] == [i["failure"] for i in ib]
+        assert [i["is_success"] for i in ia] == [i["is_success"] for i in ib]
 
 
 def test_auto_reset_reports_the_terminal_observation(pair):

@@ -44,14 +44,16 @@ def test_data_commands_write_sets(tmp_path, capsys):
 
 
 def test_demo_writes_table_video_and_sheet(tmp_path, capsys):
-    assert main(["demo", "--episodes", "2", "--video-episodes", "1", "--sheet-episodes", "2", "--out", str(tmp_path)]) == 0
+    assert main(["demo", "--episodes", "2", "--video-episodes", "1", "--sheet-episodes", "2",
+                 "--out", str(tmp_path)]) == 0
     (run,) = list(tmp_path.iterdir())
     result = json.loads((run / "scripted.json").read_text())
     assert set(result["success"]) == {"nominal", "randomized", "hard_corner"}
     for name in ("episodes.mp4", "episodes.gif", "snapshots.png"):
         assert (run / name).stat().st_size > 1000
     # a second run never overwrites the first
-    assert main(["demo", "--episodes", "1", "--video-episodes", "0", "--sheet-episodes", "0", "--out", str(tmp_path)]) == 0
+    assert main(["demo", "--episodes", "1", "--video-episodes", "0", "--sheet-episodes", "0",
+                 "--out", str(tmp_path)]) == 0
     assert len(list(tmp_path.iterdir())) == 2
 
 

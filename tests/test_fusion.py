@@ -1,4 +1,5 @@
-"""AE3: the block structure of Eq. fusion_enc, the losses on hand-computed cases, A kept invertible, a learning check."""
+"""AE3: the block structure of Eq. fusion_enc, the losses on hand-computed cases, A kept invertible, a learning
+check."""
 
 import math
 
@@ -26,7 +27,8 @@ def test_z_q_is_affine_in_q_only_and_z_s_ignores_q():
     torch.manual_seed(0)
     model = FusionAutoencoder(FusionConfig(d_T=6, d_G=3, d_s=5))
     z_T, z_G, e = torch.randn(4, 6), torch.randn(4, 3), torch.rand(4, 8) * 2 - 1
-    q1, q2 = torch.nn.functional.normalize(torch.randn(4, 4), dim=-1), torch.nn.functional.normalize(torch.randn(4, 4), dim=-1)
+    q1 = torch.nn.functional.normalize(torch.randn(4, 4), dim=-1)
+    q2 = torch.nn.functional.normalize(torch.randn(4, 4), dim=-1)
     zq1, zs1 = model.encode(z_T, z_G, q1, e)
     zq2, zs2 = model.encode(z_T + 1.0, z_G, q2, e)
     torch.testing.assert_close(zq1, q1 @ model.A.T + model.c)

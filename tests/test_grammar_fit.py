@@ -57,7 +57,8 @@ def test_an_interrupted_stage_resumes_from_its_checkpoint(tmp_path):
     (tmp_path / "a" / "metrics.json").unlink()
     resumed = fit(tmp_path / "a", TINY, progress=False)
     without_time = lambda m: {k: v for k, v in m.items() if k != "wall_s"}  # noqa: E731
-    assert without_time(resumed["targets"]["target_perceived_16"]) == without_time(first["targets"]["target_perceived_16"])
+    key = "target_perceived_16"
+    assert without_time(resumed["targets"][key]) == without_time(first["targets"][key])
     assert resumed["targets"]["target_perceived_16"]["wall_s"] > 0
 
 

@@ -70,7 +70,8 @@ def test_generate_gripper_set_round_trip_and_no_overwrite(tmp_path):
     voxels = np.unpackbits(data["voxels"], axis=-1)[..., :8].astype(bool)
     np.testing.assert_array_equal(voxels[5], make_gripper(5).voxels(8))
     np.testing.assert_allclose(data["params"][5], make_gripper(5).normalized())
-    assert generate_gripper_set(out, 20, resolution=8, progress=False) == json.loads((out / "manifest.json").read_text())
+    manifest = generate_gripper_set(out, 20, resolution=8, progress=False)
+    assert manifest == json.loads((out / "manifest.json").read_text())
     with pytest.raises(ValueError, match="different gripper set"):
         generate_gripper_set(out, 21, resolution=8, progress=False)
     held = generate_gripper_set(tmp_path / "held", 3, held_out=True, resolution=8, progress=False)

@@ -169,7 +169,8 @@ def test_target_from_id() -> None:
     assert_same_target(target_from_id("box/3"), make_target("box", 3))
     assert_same_target(target_from_id("superquadric/12"), make_target("superquadric", 12))
     bad_ids = [
-        ("nope/1", "unknown family"), ("box/x", "bad seed"), ("box", "malformed"), ("box/-1", "bad seed"), ("/3", "malformed")
+        ("nope/1", "unknown family"), ("box/x", "bad seed"), ("box", "malformed"), ("box/-1", "bad seed"),
+        ("/3", "malformed")
     ]
     for bad, reason in bad_ids:
         with pytest.raises(ValueError, match=reason) as info:

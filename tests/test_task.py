@@ -19,7 +19,7 @@ from gymnasium.utils.env_checker import check_env
 
 from adaptgrasp.sim import physics as phys
 from adaptgrasp.sim.grippers import HELD_OUT_FIRST_ID, TIP_BELOW_TCP, make_gripper
-from adaptgrasp.sim.objects import SizeLimits, TRAIN_FAMILIES, target_from_id
+from adaptgrasp.sim.objects import TRAIN_FAMILIES, SizeLimits, target_from_id
 from adaptgrasp.sim.scene import CameraPose
 from adaptgrasp.sim.scripted import ScriptedController, ScriptedSettings, run_episodes
 from adaptgrasp.sim.snapshot import SensorConfig, SnapshotRenderer

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import time
 import zlib
@@ -240,7 +239,8 @@ def _train_fusion(run: _Run, name: str, fusion: FusionAutoencoder, train: dict, 
         e_rmse = float(torch.sqrt(((out["e"] - held["e"]) ** 2).mean()))
         q_deg = float(torch.rad2deg(geodesic(project(out["q"], held["q"]), held["q"])).mean())
     metrics = {"e_rmse": e_rmse, "q_error_deg": q_deg,
-               "I_nce_held_out_before": i_nce_before, "I_nce_held_out_after": _held_out_infonce(fusion, train, held, config),
+               "I_nce_held_out_before": i_nce_before,
+               "I_nce_held_out_after": _held_out_infonce(fusion, train, held, config),
                "I_nce_training_critic_final": float(np.mean(i_nce[-20:])), "condition_A": fusion.condition_number(),
                "wall_s": time.perf_counter() - started,
                "I_nce": i_nce}

@@ -192,7 +192,8 @@ def run(steps: int = 5000, resets: int = 200, repeats: int = 3, seed: int = 0, p
         "snapshot_resolution": [128, 128],
         "settings": {"steps": steps, "resets": resets, "repeats": repeats, "seed": seed,
                      "actions": "uniform random; scripted = adaptive oracle",
-                     "vec": f"2 worker processes: adaptgrasp BatchedSubprocVecEnv ({BATCHED_ENVS_PER_WORKER} envs each); "
+                     "vec": "2 worker processes: adaptgrasp BatchedSubprocVecEnv "
+                            f"({BATCHED_ENVS_PER_WORKER} envs each); "
                             "also 1 env each in SB3 SubprocVecEnv (forkserver) and gymnasium AsyncVectorEnv",
                      "steps_per_s": "time inside step() only; *_with_resets also counts reset()"},
         "machine": machine(),

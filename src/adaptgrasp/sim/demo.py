@@ -7,7 +7,6 @@ import os
 import time
 from pathlib import Path
 
-
 from adaptgrasp.sim.scripted import ScriptedController, ScriptedSettings, run_episodes, summarize
 from adaptgrasp.sim.task import GraspLiftEnv
 

@@ -112,7 +112,8 @@ class Gripper:
         occupied = np.zeros((resolution,) * 3, dtype=bool)
         for centre, half in self.boxes_open():
             occupied |= (
-                (np.abs(x - centre[0]) <= half[0]) & (np.abs(y - centre[1]) <= half[1]) & (np.abs(z - centre[2]) <= half[2])
+                (np.abs(x - centre[0]) <= half[0]) & (np.abs(y - centre[1]) <= half[1])
+                & (np.abs(z - centre[2]) <= half[2])
             )
         return occupied
 

@@ -206,7 +206,8 @@ def normalize(params: PhysicsParams, ranges: PhysicsRanges = PAPER_RANGES) -> tu
 
 
 def restitution_to_dampratio(restitution: float) -> float:
-    """Damping ratio zeta of a linear spring-damper whose coefficient of restitution is e = exp(-zeta pi / sqrt(1 - zeta^2)).
+    """Damping ratio zeta of a linear spring-damper whose coefficient of restitution is
+    e = exp(-zeta pi / sqrt(1 - zeta^2)).
 
     e = 0 maps to critical damping (zeta = 1): no rebound. The continuous-time reference; `apply` uses the measured
     `dampratio_for_restitution`, which differs from it by the discretization of MuJoCo's contacts.
@@ -272,7 +273,8 @@ class PhysicsHandles:
     object_bodies: np.ndarray
     """Body ids whose mass and damping follow the object parameters (target and distractors)."""
     object_dofs: np.ndarray
-    """(n_objects, 6) free-joint dof addresses of those bodies: 3 translational (world frame), 3 rotational (body frame)."""
+    """(n_objects, 6) free-joint dof addresses of those bodies: 3 translational (world frame), 3 rotational (body
+    frame)."""
     pair_materials: np.ndarray
     """(n_pairs, 2) material index of each contact pair's geoms: 0 object, 1 table, 2 gripper."""
     bouncy_pairs: np.ndarray

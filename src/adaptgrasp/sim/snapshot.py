@@ -143,8 +143,10 @@ class SnapshotRenderer:
         depth = (near * far / (far - z * (far - near))).astype(np.float32)
         depth[zbuffer >= 1.0] = 0.0  # nothing hit (beyond the far plane): 0, as depth sensors report no return
         # IDCOLOR encodes (segid + 1) in the RGB bytes; segid indexes scene.geoms.
-        segid = ids[..., 0].astype(np.int32) + ids[..., 1].astype(np.int32) * 256 + ids[..., 2].astype(np.int32) * 65536 - 1
-        geom_of_segid = np.array([g.objid if g.objtype == mujoco.mjtObj.mjOBJ_GEOM else -1 for g in scene.geoms[: scene.ngeom]])
+        id_bytes = ids.astype(np.int32)
+        segid = id_bytes[..., 0] + id_bytes[..., 1] * 256 + id_bytes[..., 2] * 65536 - 1
+        geom_of_segid = np.array([g.objid if g.objtype == mujoco.mjtObj.mjOBJ_GEOM else -1
+                                  for g in scene.geoms[: scene.ngeom]])
         lookup = np.full(scene.ngeom + 1, -1)
         lookup[: scene.ngeom] = geom_of_segid
         geom_id = lookup[np.where((segid >= 0) & (segid < scene.ngeom), segid, scene.ngeom)]

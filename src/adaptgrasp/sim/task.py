@@ -60,7 +60,7 @@ from gymnasium import spaces
 
 from adaptgrasp.sim import physics as phys
 from adaptgrasp.sim.grippers import GripperRanges, make_gripper
-from adaptgrasp.sim.objects import TRAIN_FAMILIES, FAMILIES, Target, load_mesh_folder, target_from_id
+from adaptgrasp.sim.objects import FAMILIES, TRAIN_FAMILIES, Target, load_mesh_folder, target_from_id
 from adaptgrasp.sim.scene import PAD_SENSE_GAP, TIMESTEP, CameraPose, Placement, build_scene, object_pose
 from adaptgrasp.sim.snapshot import SensorConfig, Snapshot, SnapshotRenderer, add_noise, camera_intrinsics
 
@@ -206,10 +206,12 @@ class TaskConfig:
         if not 0 < self.lift_height <= 0.3:
             raise ValueError(f"lift_height must lie in (0, 0.3] m, got {self.lift_height}")
         if not _is_int(self.success_hold_steps) or not 1 <= self.success_hold_steps <= self.horizon:
-            raise ValueError(f"success_hold_steps must be an integer in [1, horizon={self.horizon}], got {self.success_hold_steps!r}")
+            raise ValueError(f"success_hold_steps must be an integer in [1, horizon={self.horizon}], "
+                             f"got {self.success_hold_steps!r}")
         unknown = [f for f in self.object_families if f not in FAMILIES]
         if unknown or not self.object_families:
-            raise ValueError(f"object_families {list(self.object_families)}: need a non-empty subset of {list(FAMILIES)}")
+            raise ValueError(f"object_families {list(self.object_families)}: need a non-empty subset of "
+                             f"{list(FAMILIES)}")
         start, stop = self.object_seeds
         if not (_is_int(start) and _is_int(stop) and 0 <= start < stop and stop - start <= 1_000_000):
             raise ValueError(
@@ -383,7 +385,8 @@ class GraspLiftEnv(gym.Env):
         data = mujoco.MjData(model)
         phys.apply(model, data, handles.physics, params)
         mujoco.mj_resetData(model, data)
-        for body, (obj, place) in zip([handles.target_body, *handles.distractor_bodies], [(target, placement), *distractors]):
+        for body, (obj, place) in zip([handles.target_body, *handles.distractor_bodies],
+                                      [(target, placement), *distractors]):
             joint = model.body_jntadr[body]
             pos, quat = object_pose(obj, place)
             data.qpos[model.jnt_qposadr[joint]:model.jnt_qposadr[joint] + 7] = [*pos, *quat]
@@ -456,7 +459,8 @@ class GraspLiftEnv(gym.Env):
         sensor = self.config.sensor
         if self._snapshot_renderer is None:
             self._snapshot_renderer = SnapshotRenderer(sensor.width, sensor.height, sensor.shadows)
-        rgb, depth, mask = self._snapshot_renderer.render(self.model, self.data, self.handles.camera, [self.handles.target_geom])
+        rgb, depth, mask = self._snapshot_renderer.render(self.model, self.data, self.handles.camera,
+                                                          [self.handles.target_geom])
         rgb, depth = add_noise(rng, rgb, depth, sensor)
         cam = self.handles.camera
         return Snapshot(
@@ -512,7 +516,8 @@ class GraspLiftEnv(gym.Env):
         terms = self._reward_terms(state)
         if cfg.reward_mode == "dense":
             w = cfg.reward_weights
-            reward = w.reach * terms["reach"] + w.grasp * terms["grasp"] + w.lift * terms["lift"] + w.success * terms["success"]
+            reward = (w.reach * terms["reach"] + w.grasp * terms["grasp"] + w.lift * terms["lift"]
+                      + w.success * terms["success"])
             if terms["success"] and w.fill_horizon:
                 reward += (w.reach + w.grasp + w.lift) * _fill_steps(cfg.horizon - self._steps, w.fill_discount)
         else:
