@@ -59,7 +59,7 @@ def test_an_interrupted_stage_resumes_from_its_checkpoint(tmp_path):
     without_time = lambda m: {k: v for k, v in m.items() if k != "wall_s"}  # noqa: E731
     key = "target_perceived_16"
     assert without_time(resumed["targets"][key]) == without_time(first["targets"][key])
-    assert resumed["targets"]["target_perceived_16"]["wall_s"] > 0
+    assert resumed["targets"][key]["wall_s"] > 0
 
 
 def test_a_different_configuration_is_refused(fitted):
