@@ -263,7 +263,9 @@ def fit(out_dir, config: FitConfig = FitConfig(), progress: bool = True) -> dict
     data_dir = out / "data"
     for split in SPLITS:
         build_split(data_dir, split, config.data, progress)
-    train, held_objects, held_grippers = (load_split(data_dir, s) for s in SPLITS)
+    # The held-out-gripper split is built (it is part of the dataset's hash) but the fit scores unseen grippers on
+    # freshly made held-out morphologies below, so only the first two splits are loaded.
+    train, held_objects = (load_split(data_dir, s) for s in ("train", "held_out_objects"))
     sides = {k: np.stack([target_side(m) for m in d["mass"]]) for k, d in
              (("train", train), ("held", held_objects))}
     r = config.data.grid.resolution

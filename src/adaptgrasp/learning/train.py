@@ -134,14 +134,6 @@ def _truncate_csv(path: Path, fields: tuple[str, ...], max_step: int) -> None:
     os.replace(tmp, path)
 
 
-def read_csv(path) -> list[dict]:
-    path = Path(path)
-    if not path.exists():
-        return []
-    with path.open(newline="") as f:
-        return list(csv.DictReader(f))
-
-
 def _save_checkpoint(model, out: Path, state: dict) -> None:
     """Write a complete checkpoint folder, then swap it in as `latest` (the old one is removed only after)."""
     root = out / "checkpoints"
