@@ -29,6 +29,10 @@ def test_fit_writes_artifacts_metrics_and_figures(fitted):
     assert set(metrics["targets"]) == {f"target_{m}_{d}" for m in ("perceived", "privileged") for d in (8, 16)}
     assert all(0.0 <= t["held_out_iou"] <= 1.0 for t in metrics["targets"].values())
     assert set(metrics["fusion"]) == {"latent_env", "latent"}
+    for m in metrics["fusion"].values():  # scored on the held-out objects and on the unseen-gripper split
+        for scores in (m, m["held_out_grippers"]):
+            assert 0.0 <= scores["e_rmse"] < 2.0 and 0.0 <= scores["q_error_deg"] <= 180.0
+        assert m["held_out_grippers"] != {k: m[k] for k in ("e_rmse", "q_error_deg")}
     assert json.loads((out / "metrics.json").read_text())["artifacts"] == metrics["artifacts"]
     for name in ("losses.png", "target_encoding.png"):
         assert (out / "figures" / name).stat().st_size > 1000
@@ -80,4 +84,5 @@ def test_bench_grammar_reports_the_issue_figures(fitted, capsys):
     result = json.loads(capsys.readouterr().out)
     assert set(result["held_out_iou"]) == {f"{m}_{d}" for m in ("perceived", "privileged") for d in (8, 16)}
     assert result["e_rmse"]["latent_env"] == metrics["fusion"]["latent_env"]["e_rmse"]
+    assert result["held_out_grippers"]["latent"] == metrics["fusion"]["latent"]["held_out_grippers"]
     assert result["encode_ms_median"] > 0 and result["command"].startswith("adaptgrasp bench grammar")

@@ -403,6 +403,8 @@ def _grammar(cmd: Grammar) -> int:
         print(f"fusion {variant:<12} e RMSE {m['e_rmse']:.3f}  q error {m['q_error_deg']:.2f} deg  "
               f"cond(A) {m['condition_A']:.2f}  held-out I_NCE {m['I_nce_held_out_before']:.3f} -> "
               f"{m['I_nce_held_out_after']:.3f}")
+        g = m["held_out_grippers"]
+        print(f"fusion {variant:<12} held-out grippers: e RMSE {g['e_rmse']:.3f}  q error {g['q_error_deg']:.2f} deg")
     print(f"artifacts in {o.out}/artifacts, metrics in {o.out}/metrics.json, figures in {o.out}/figures")
     return 0
 

@@ -39,6 +39,7 @@ def run(fit_dir, episodes: int = 30, repeats: int = 5, seed: int = 0) -> dict:
         "gripper_held_out_iou": metrics["gripper"]["held_out_iou"],
         "e_rmse": {v: m["e_rmse"] for v, m in metrics["fusion"].items()},
         "q_error_deg": {v: m["q_error_deg"] for v, m in metrics["fusion"].items()},
+        "held_out_grippers": {v: m.get("held_out_grippers") for v, m in metrics["fusion"].items()},
         "I_nce_held_out": {v: {"before": m["I_nce_held_out_before"], "after": m["I_nce_held_out_after"]}
                            for v, m in metrics["fusion"].items()},
         "condition_A": {v: m["condition_A"] for v, m in metrics["fusion"].items()},

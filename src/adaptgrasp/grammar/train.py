@@ -197,6 +197,14 @@ def _held_out_infonce(fusion: FusionAutoencoder, train: dict, held: dict, config
     return float(np.mean(estimates))
 
 
+def _reconstruction_errors(fusion: FusionAutoencoder, held: dict) -> dict:
+    """e RMSE and mean orientation error (degrees) of a fusion model's reconstructions of held-out samples."""
+    with torch.no_grad():
+        _, _, out = fusion(held["z_T"], held["z_G"], held["q"], held["e"])
+    return {"e_rmse": float(torch.sqrt(((out["e"] - held["e"]) ** 2).mean())),
+            "q_error_deg": float(torch.rad2deg(geodesic(project(out["q"], held["q"]), held["q"])).mean())}
+
+
 def _train_fusion(run: _Run, name: str, fusion: FusionAutoencoder, train: dict, held: dict, config: FitConfig):
     done_path = run.out / "checkpoints" / f"{name}.done.pt"
     if done_path.exists():
@@ -234,11 +242,7 @@ def _train_fusion(run: _Run, name: str, fusion: FusionAutoencoder, train: dict, 
         run.writer.add_scalar(f"{name}/I_nce", float(estimate), step)
         bar.update()
     bar.close()
-    with torch.no_grad():
-        _, _, out = fusion(held["z_T"], held["z_G"], held["q"], held["e"])
-        e_rmse = float(torch.sqrt(((out["e"] - held["e"]) ** 2).mean()))
-        q_deg = float(torch.rad2deg(geodesic(project(out["q"], held["q"]), held["q"])).mean())
-    metrics = {"e_rmse": e_rmse, "q_error_deg": q_deg,
+    metrics = {**_reconstruction_errors(fusion, held),
                "I_nce_held_out_before": i_nce_before,
                "I_nce_held_out_after": _held_out_infonce(fusion, train, held, config),
                "I_nce_training_critic_final": float(np.mean(i_nce[-20:])), "condition_A": fusion.condition_number(),
@@ -263,9 +267,7 @@ def fit(out_dir, config: FitConfig = FitConfig(), progress: bool = True) -> dict
     data_dir = out / "data"
     for split in SPLITS:
         build_split(data_dir, split, config.data, progress)
-    # The held-out-gripper split is built (it is part of the dataset's hash) but the fit scores unseen grippers on
-    # freshly made held-out morphologies below, so only the first two splits are loaded.
-    train, held_objects = (load_split(data_dir, s) for s in ("train", "held_out_objects"))
+    train, held_objects, held_grippers = (load_split(data_dir, s) for s in SPLITS)
     sides = {k: np.stack([target_side(m) for m in d["mass"]]) for k, d in
              (("train", train), ("held", held_objects))}
     r = config.data.grid.resolution
@@ -317,6 +319,7 @@ def fit(out_dir, config: FitConfig = FitConfig(), progress: bool = True) -> dict
                 "q": q, "e": torch.from_numpy(data["e"]).float()}
 
     fusion_train, fusion_held = fusion_inputs(train), fusion_inputs(held_objects)
+    fusion_held_grippers = fusion_inputs(held_grippers)  # episodes with unseen gripper morphologies
     metrics["fusion"], artifacts, fusion_traces = {}, {}, {}
     for variant, inject in (("latent_env", True), ("latent", False)):
         # Without e in its input the latent-only model could only guess e from shape and gripper; weighting that
@@ -326,6 +329,8 @@ def fit(out_dir, config: FitConfig = FitConfig(), progress: bool = True) -> dict
         fm = _train_fusion(run, f"fusion_{variant}", fusion, fusion_train, fusion_held, config)
         fusion_traces[variant] = fm["I_nce"]
         metrics["fusion"][variant] = {k: v for k, v in fm.items() if k != "I_nce"}
+        # Scored on every call, not kept in the stage checkpoint, so a fit finished before it existed gains it.
+        metrics["fusion"][variant]["held_out_grippers"] = _reconstruction_errors(fusion, fusion_held_grippers)
         encoder = GrammarEncoder(target, gripper, fusion, grid=config.data.grid, fill=config.data.fill)
         path = out / "artifacts" / variant
         encoder.save(path, overwrite=True)  # always from this fit's final checkpoints, so never stale
