@@ -3,6 +3,7 @@ buffer, and loaded policies."""
 
 import csv
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -152,6 +153,20 @@ def test_loaded_policy_gives_identical_deterministic_actions(tmp_path):
     assert np.array_equal(actions_a, actions_b)
     stochastic, _ = a.predict(obs, deterministic=False)
     assert not np.array_equal(actions_a, stochastic)
+
+
+def test_a_run_resumed_to_more_steps_is_loaded_from_its_newest_checkpoint(tmp_path):
+    # A run trained to 300 steps, then resumed towards more and stopped at its 600-step checkpoint: its final/ still
+    # holds the 300-step policy, which must not stand in for the newer one (an evaluation would silently use it).
+    out, longer = tmp_path / "run", tmp_path / "longer"
+    train(out, TrainConfig(variant="state", total_steps=300, **TINY), progress=False)
+    train(longer, TrainConfig(variant="state", total_steps=600, **TINY), progress=False)
+    assert load_policy(out).num_timesteps == 300
+    shutil.copytree(latest_checkpoint(longer), out / "checkpoints" / "step_600")
+    (out / "checkpoints" / "latest").write_text("step_600")
+    assert load_policy(out).num_timesteps == 600
+    shutil.rmtree(out / "final")
+    assert load_policy(out).num_timesteps == 600
 
 
 def test_e_scale_reaches_actor_and_critics_and_survives_save_and_load(tmp_path, grammar_dir):

@@ -295,8 +295,9 @@ def summarize(records: list[dict], spec: EvalSpec) -> dict:
 
 
 def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool = True) -> dict:
-    """Evaluate a training run's policy (final, else latest checkpoint) under `spec`; writes out_dir/episodes.jsonl
-    and out_dir/summary.json (an existing non-empty out_dir is refused: results are never overwritten)."""
+    """Evaluate a training run's newest policy (learning.train.load_policy) under `spec`; writes
+    out_dir/episodes.jsonl and out_dir/summary.json (an existing non-empty out_dir is refused: results are never
+    overwritten). The summary's policy_step says which policy that was."""
     from adaptgrasp.learning.config import TrainConfig
     from adaptgrasp.learning.train import load_policy
     from adaptgrasp.learning.variants import ContextShift, make_variant_env
@@ -325,7 +326,7 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
     finally:
         env.close()
     summary = {"run": str(run), "variant": config.variant, "label": config.label, "seed": config.seed,
-               "train_config": config.to_dict(), **summarize(records, spec)}
+               "policy_step": int(policy.num_timesteps), "train_config": config.to_dict(), **summarize(records, spec)}
     out.mkdir(parents=True, exist_ok=True)
     _write_atomic(out / "episodes.jsonl", "".join(json.dumps(r) + "\n" for r in records))
     _write_atomic(out / "summary.json", json.dumps(summary, indent=1))

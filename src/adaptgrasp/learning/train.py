@@ -344,15 +344,23 @@ def _flat(d: dict, prefix: str = "") -> dict:
 
 
 def load_policy(run_dir):
-    """The trained (or latest checkpointed) SAC model of a run folder, without environments."""
+    """The newest SAC model of a run folder, without environments: final/model.zip, unless the latest checkpoint is
+    further on (a run resumed to more steps keeps its earlier final until it reaches its new end)."""
     run = Path(run_dir)
-    path = run / "final" / "model.zip"
-    if not path.exists():
-        checkpoint = latest_checkpoint(run)
-        if checkpoint is None:
-            raise ValueError(f"{run} holds neither final/model.zip nor a checkpoint")
-        path = checkpoint / "model.zip"
-    return _load(path)
+    final, checkpoint = run / "final" / "model.zip", latest_checkpoint(run)
+    if checkpoint is None and not final.exists():
+        raise ValueError(f"{run} holds neither final/model.zip nor a checkpoint")
+    if checkpoint is not None and (not final.exists() or _saved_step(checkpoint / "model.zip") > _saved_step(final)):
+        return _load(checkpoint / "model.zip")
+    return _load(final)
+
+
+def _saved_step(path) -> int:
+    """The environment step a saved SB3 model was saved at (read from its zip, without loading it)."""
+    import zipfile
+
+    with zipfile.ZipFile(path) as archive:
+        return int(json.loads(archive.read("data"))["num_timesteps"])
 
 
 def _load(path, env=None):
