@@ -150,7 +150,7 @@ def test_evaluate_run_writes_records_and_never_overwrites(tmp_path):
     summary = evaluate_run(run, out, EvalSpec(episodes=2, grippers="held_out", objects="held_out_families"),
                            progress=False)
     records = read_records(out / "episodes.jsonl")
-    assert len(records) == 2 and summary["episodes"] == 2
+    assert len(records) == 2 and summary["episodes"] == 2 and summary["policy_step"] == 200
     assert all(r["gripper_id"] >= 100_000 for r in records)
     assert all(r["object_id"].split("/")[0] in ("hex_prism", "superquadric") for r in records)
     assert json.loads((out / "summary.json").read_text())["variant"] == "state"

@@ -355,12 +355,17 @@ def load_policy(run_dir):
     return _load(final)
 
 
-def _saved_step(path) -> int:
-    """The environment step a saved SB3 model was saved at (read from its zip, without loading it)."""
+def _saved_data(path) -> dict:
+    """The JSON attributes of a saved SB3 model (its zip's `data` entry), read without unpickling anything."""
     import zipfile
 
     with zipfile.ZipFile(path) as archive:
-        return int(json.loads(archive.read("data"))["num_timesteps"])
+        return json.loads(archive.read("data"))
+
+
+def _saved_step(path) -> int:
+    """The environment step a saved SB3 model was saved at."""
+    return int(_saved_data(path)["num_timesteps"])
 
 
 def _load(path, env=None):
@@ -384,10 +389,8 @@ def _policy_class_name(path) -> str:
     """The class name of the policy a saved SB3 model holds (read from its zip, without unpickling it)."""
     import base64
     import pickletools
-    import zipfile
 
-    with zipfile.ZipFile(path) as archive:
-        entry = json.loads(archive.read("data"))["policy_class"]
+    entry = _saved_data(path)["policy_class"]
     pickled = base64.b64decode(entry[":serialized:"])
     strings = [arg for op, arg, _ in pickletools.genops(pickled) if isinstance(arg, str)]
     return strings[-1] if strings else ""
