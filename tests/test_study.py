@@ -50,7 +50,7 @@ def test_bad_study_files_fail_before_any_job(tmp_path, text, match):
         load_study(path, tmp_path / "out")
 
 
-def test_two_job_study_on_local_ray_and_a_rerun_does_nothing(tmp_path):
+def test_two_job_study_on_local_ray_a_rerun_does_nothing_and_stale_evaluations_are_refused(tmp_path):
     path = tmp_path / "study.toml"
     path.write_text(STUDY)
     out = tmp_path / "study"
@@ -64,6 +64,21 @@ def test_two_job_study_on_local_ray_and_a_rerun_does_nothing(tmp_path):
     stamp = (run / "summary.json").stat().st_mtime_ns
     again = run_study(path, out)
     assert again["done"] == [] and len(again["skipped"]) == 2
+    assert (run / "summary.json").stat().st_mtime_ns == stamp
+
+    # an evaluation of an older policy than the run's newest is neither skipped (the report would show the old
+    # policy) nor redone (that would overwrite it): refused, before any job starts
+    evaluation = out / "evals" / "held_out_grippers" / "state_seed0" / "summary.json"
+    summary = json.loads(evaluation.read_text())
+    assert summary["policy_step"] == 200
+    evaluation.write_text(json.dumps({**summary, "policy_step": 100}))
+    with pytest.raises(ValueError, match="policy step 100, but .*state_seed0's newest policy is at step 200"):
+        run_study(path, out)
+    evaluation.write_text(json.dumps(summary))
+    longer = tmp_path / "longer.toml"
+    longer.write_text(STUDY.replace("total_steps = 200", "total_steps = 400"))
+    with pytest.raises(ValueError, match="this study trains .*state_seed0 on to 400"):
+        run_study(longer, out)
     assert (run / "summary.json").stat().st_mtime_ns == stamp
 
 

@@ -20,8 +20,10 @@ Local Ray by default (one machine; a training job takes `train_cpus` cores and a
 with `--address`; local workers run at the caller's niceness, not Ray's 15, so a study shares the machine fairly with
 a training run beside it. The driver writes nothing but the folders' results. A job whose result exists is skipped
 before anything is submitted (a training run is finished when final/model.zip and summary.json exist with its step
-count; an evaluation when its summary.json exists), and an interrupted training run resumes from its checkpoint. At
-the end `robustness/` holds the report over every evaluation.
+count; an evaluation when its summary.json exists), and an interrupted training run resumes from its checkpoint. An
+evaluation of an older policy than its run's newest (the run trained on since, or will train on in this study) is
+refused before any job starts, naming the folders: skipping it would report the old policy, and redoing it would
+overwrite a result. At the end `robustness/` holds the report over every evaluation.
 """
 
 from __future__ import annotations
@@ -169,9 +171,31 @@ def _init_ray(address: str | None) -> None:
             del os.environ["RAY_worker_niceness"]
 
 
+def stale_evaluations(jobs: list[Job]) -> list[str]:
+    """The finished evaluations made of an older policy than their run's newest, or of a run this study trains on:
+    one line each. Evaluations written before summaries recorded policy_step (2026-12-17) cannot be checked."""
+    from adaptgrasp.learning.train import newest_policy_step
+
+    training = {job.out: job.config.total_steps for job in jobs if job.kind == "train" and not job.done()}
+    stale = []
+    for job in jobs:
+        if job.kind != "eval" or not job.done():
+            continue
+        step = json.loads((job.out / "summary.json").read_text()).get("policy_step")
+        if job.run in training:
+            stale.append(f"{job.out}: policy step {step}, and this study trains {job.run} on to {training[job.run]}")
+        elif step is not None and step != (newest := newest_policy_step(job.run)):
+            stale.append(f"{job.out}: policy step {step}, but {job.run}'s newest policy is at step {newest}")
+    return stale
+
+
 def run_study(path, out=None, address: str | None = None) -> dict:
     """Run the study's unfinished jobs on Ray; returns {"done": [folders run now], "skipped": [...], "report"}."""
     study = load_study(path, out)
+    stale = stale_evaluations(study["jobs"])
+    if stale:
+        raise ValueError("study: evaluations of an older policy than their run's newest (move them away, or give "
+                         "the study another --out, to evaluate the newest):\n  " + "\n  ".join(stale))
     pending = [job for job in study["jobs"] if not job.done()]
     skipped = [str(job.out) for job in study["jobs"] if job.done()]
     ran: list[str] = []

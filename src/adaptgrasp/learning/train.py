@@ -344,15 +344,25 @@ def _flat(d: dict, prefix: str = "") -> dict:
 
 
 def load_policy(run_dir):
-    """The newest SAC model of a run folder, without environments: final/model.zip, unless the latest checkpoint is
-    further on (a run resumed to more steps keeps its earlier final until it reaches its new end)."""
+    """The newest SAC model of a run folder (newest_model), without environments."""
+    return _load(newest_model(run_dir))
+
+
+def newest_model(run_dir) -> Path:
+    """final/model.zip, unless the latest checkpoint is further on (a run resumed to more steps keeps its earlier
+    final until it reaches its new end)."""
     run = Path(run_dir)
     final, checkpoint = run / "final" / "model.zip", latest_checkpoint(run)
     if checkpoint is None and not final.exists():
         raise ValueError(f"{run} holds neither final/model.zip nor a checkpoint")
     if checkpoint is not None and (not final.exists() or _saved_step(checkpoint / "model.zip") > _saved_step(final)):
-        return _load(checkpoint / "model.zip")
-    return _load(final)
+        return checkpoint / "model.zip"
+    return final
+
+
+def newest_policy_step(run_dir) -> int:
+    """The environment step of the policy load_policy gives, read without loading it."""
+    return _saved_step(newest_model(run_dir))
 
 
 def _saved_data(path) -> dict:
