@@ -10,9 +10,10 @@ import pytest
 import torch
 from gymnasium import spaces
 
+from adaptgrasp.learning import visual
 from adaptgrasp.learning.config import TaskOptions, TrainConfig
 from adaptgrasp.learning.train import latest_checkpoint, load_policy, restore, train
-from adaptgrasp.learning.visual import SnapshotReplayBuffer
+from adaptgrasp.learning.visual import SnapshotReplayBuffer, random_shift
 
 EASY = TaskOptions(randomize_physics=False, object_ids=("box/0",), gripper_ids=(0,))
 TINY = dict(n_envs=2, gradient_steps=1, learning_starts=100, batch_size=32, buffer_size=2_000, net_arch=(32, 32),
@@ -295,6 +296,50 @@ def test_visual_update_trains_one_shared_cnn_through_the_critic_loss(tmp_path):
     model.train(gradient_steps=3, batch_size=16)
     for key, module in modules.items():  # the target CNN follows by Polyak averaging
         assert all(not torch.equal(a, b) for a, b in zip(before[key], module.parameters())), key
+
+
+def test_random_shift_crops_each_edge_padded_image_at_its_own_offset():
+    images = torch.arange(64 * 2 * 6 * 6, dtype=torch.float32).reshape(64, 2, 6, 6)
+    assert random_shift(images, 0) is images
+    shifted = random_shift(images, 2)
+    assert shifted.shape == images.shape
+    padded = np.pad(images.numpy(), ((0, 0), (0, 0), (2, 2), (2, 2)), mode="edge")
+    offsets = []
+    for b in range(len(images)):
+        found = [(dy, dx) for dy in range(5) for dx in range(5)
+                 if np.array_equal(shifted[b].numpy(), padded[b, :, dy:dy + 6, dx:dx + 6])]
+        assert len(found) == 1, b  # a crop of its own padded image, both channels shifted alike
+        offsets.append(found[0])
+    assert len(set(offsets)) > 5  # drawn per image: 64 images share one offset with probability 25^-63
+
+
+def test_visual_image_shift_is_saved_with_the_run_and_used_for_both_cnns(tmp_path, monkeypatch):
+    from stable_baselines3.common.logger import configure
+
+    with pytest.raises(ValueError, match="image_shift 2 is for the visual variant only"):
+        TrainConfig(variant="latent", image_shift=2)
+    with pytest.raises(ValueError, match=r"image_shift must lie in \[0, 16\]"):
+        TrainConfig(variant="visual", image_shift=17)
+    config = TrainConfig(variant="visual", total_steps=200, image_shift=2, **{**TINY, "learning_starts": 50})
+    assert config.label == "visual (image shift 2)" and TrainConfig(variant="visual").label == "visual"
+    out = tmp_path / "run"
+    train(out, config, progress=False)
+    model = restore(latest_checkpoint(out))
+    assert model.image_shift == 2 and load_policy(out).image_shift == 2
+
+    calls = []
+    original = visual.random_shift
+
+    def spy(images, pad):
+        calls.append((images, original(images, pad), pad))
+        return calls[-1][1]
+
+    monkeypatch.setattr(visual, "random_shift", spy)
+    model.set_logger(configure(None, []))
+    model.train(gradient_steps=2, batch_size=16)
+    assert len(calls) == 4 and all(pad == 2 for _, _, pad in calls)  # online and target CNN, each update
+    for (image, online, _), (same, target, _) in zip(calls[::2], calls[1::2]):
+        assert torch.equal(image, same) and not torch.equal(online, image) and not torch.equal(online, target)
 
 
 def _space(size=8):

@@ -2,7 +2,8 @@
 
 `bench sac`: milliseconds per SAC update (SB3, batch 256, 256 x 256, the latent_env observation size) with the
 default and the fused Adam, on 2 and on 1 torch threads; the learner bounds training speed on a CPU. Also the
-visual variant's update, SB3's (separate actor and critic CNNs) against `SnapshotSAC`'s (one CNN).
+visual variant's update, SB3's (separate actor and critic CNNs) against `SnapshotSAC`'s (one CNN), and the latter
+with DrQ's random-shift augmentation (TrainConfig.image_shift).
 
 `bench observability`: can any policy of an observation act like the oracle? Behaviour cloning says.
 
@@ -159,11 +160,13 @@ def visual_updates(repeats: int, updates: int, seed: int = 0) -> dict:
     episodes = [rng.integers(0, 256, (1, 4, IMAGE_SIZE, IMAGE_SIZE), dtype=np.uint8) for _ in range(80)]
     result = {"image": [4, IMAGE_SIZE, IMAGE_SIZE], "torch_threads": 2, "updates_per_repeat": updates,
               "ms_per_update": {}}
-    for name, learner, policy in (("sb3_sac_separate_cnns", SAC, "MultiInputPolicy"),
-                                  ("snapshot_sac_one_cnn", SnapshotSAC, SnapshotSACPolicy)):
+    for name, learner, policy, extra in (("sb3_sac_separate_cnns", SAC, "MultiInputPolicy", {}),
+                                         ("snapshot_sac_one_cnn", SnapshotSAC, SnapshotSACPolicy, {}),
+                                         ("snapshot_sac_one_cnn_image_shift4", SnapshotSAC, SnapshotSACPolicy,
+                                          {"image_shift": 4})):
         model = learner(policy, _spaces_only_env(space, 4), batch_size=256, buffer_size=10_000, learning_starts=0,
                         gamma=0.8, tau=0.01, ent_coef="auto", device="cpu", seed=seed,
-                        replay_buffer_class=SnapshotReplayBuffer,
+                        replay_buffer_class=SnapshotReplayBuffer, **extra,
                         policy_kwargs={"net_arch": [256, 256], "optimizer_kwargs": {"fused": True},
                                        "features_extractor_class": SnapshotCNN,
                                        "features_extractor_kwargs": {"features_dim": 32}})

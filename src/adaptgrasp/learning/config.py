@@ -135,6 +135,9 @@ class TrainConfig:
     and removes its content, to tell what the 8 extra inputs cost from what their information is worth)."""
     visual_features: int = 32
     """d_v of the visual variant's CNN."""
+    image_shift: int = 0
+    """Visual only: DrQ's random-shift augmentation of the snapshots SAC samples, up to +-image_shift pixels of the
+    64-pixel image (DrQ: 4 of 84); 0: none, as in the paper. Acting and evaluation see the snapshot unshifted."""
     eval_every: int = 20_000
     eval_episodes: int = 50
     checkpoint_every: int = 50_000
@@ -145,7 +148,8 @@ class TrainConfig:
             raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
         require_ints("train", self, {"seed": 0, "total_steps": 1, "n_envs": 1, "gradient_steps": 1, "batch_size": 1,
                                      "buffer_size": 1, "learning_starts": 0, "demo_episodes": 0, "visual_features": 1,
-                                     "eval_every": 1, "eval_episodes": 1, "checkpoint_every": 1, "n_steps": 1})
+                                     "image_shift": 0, "eval_every": 1, "eval_episodes": 1, "checkpoint_every": 1,
+                                     "n_steps": 1})
         if self.z_encoder not in ("own", "latent"):
             raise ValueError(f"train.z_encoder must be 'own' or 'latent', got {self.z_encoder!r}")
         if self.z_encoder != "own" and self.variant != "latent_env":
@@ -172,6 +176,11 @@ class TrainConfig:
         if self.n_steps > 1 and self.variant == "visual":
             raise ValueError("train.n_steps must be 1 for the visual variant (its snapshot replay buffer has "
                              "one-step targets only)")
+        if self.image_shift > 16:
+            raise ValueError(f"train.image_shift must lie in [0, 16] pixels, got {self.image_shift}")
+        if self.image_shift and self.variant != "visual":
+            raise ValueError(f"train.image_shift {self.image_shift} is for the visual variant only (it shifts the "
+                             "snapshot image)")
         if not (-50 <= self.target_entropy <= 10):
             raise ValueError(f"train.target_entropy (per action dimension) must lie in [-50, 10], "
                              f"got {self.target_entropy}")
@@ -205,6 +214,7 @@ class TrainConfig:
             (["e to critic only"] if self.e_inputs == "critic" else []) + \
             (["e gated into actor"] if self.e_inputs == "gated" else []) + \
             (["stale e"] if self.e_observed == "stale" else []) + \
+            ([f"image shift {self.image_shift}"] if self.image_shift else []) + \
             ([] if self.task.setpoint_error else ["no setpoint_error"]) + \
             ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + fill_option
         return self.variant + (f" ({', '.join(options)})" if options else "")

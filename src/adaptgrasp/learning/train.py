@@ -71,7 +71,7 @@ def build_model(config: TrainConfig, env):
         learner, policy = SnapshotSAC, SnapshotSACPolicy
         policy_kwargs.update(features_extractor_class=SnapshotCNN,
                              features_extractor_kwargs={"features_dim": config.visual_features})
-        extra["replay_buffer_class"] = SnapshotReplayBuffer
+        extra.update(replay_buffer_class=SnapshotReplayBuffer, image_shift=config.image_shift)
     elif config.e_scale != 1.0 or config.e_inputs != "both":
         from adaptgrasp.learning.context import CriticOnlyContextPolicy, GatedContextPolicy, ScaledContext
         from adaptgrasp.sim.physics import PARAM_NAMES

@@ -10,6 +10,10 @@ next obs, critic on obs twice, target critic on next obs) and back-propagates th
 one CNN (shared by actor and critic, trained by the critic loss only, as the paper's v_0 and as in SAC-AE / DrQ)
 once with its gradient and the target CNN once: the snapshot of a transition's next observation is its
 observation's snapshot, and the actor sees the CNN's output detached. `adaptgrasp bench sac` measures both.
+
+Augmentation (opt-in, TrainConfig.image_shift): DrQ's random shift (Kostrikov et al. 2020), each sampled snapshot
+shifted by up to +-k pixels, independently for the online CNN and the target CNN; evaluation and acting see the
+snapshot as rendered.
 """
 
 from __future__ import annotations
@@ -56,6 +60,19 @@ class SnapshotCNN(BaseFeaturesExtractor):
 
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
         return self.join(self.encode(observations["image"]), observations["p"])
+
+
+def random_shift(images: torch.Tensor, pad: int) -> torch.Tensor:
+    """Each image of a (B, C, H, W) batch padded by `pad` pixels (edges replicated) and cropped back to H x W at a
+    random offset: a shift by up to +-pad pixels, its own per image (DrQ's augmentation)."""
+    if pad == 0:
+        return images
+    batch, channels, height, width = images.shape
+    padded = F.pad(images.float(), (pad, pad, pad, pad), mode="replicate")
+    dy, dx = (torch.randint(0, 2 * pad + 1, (batch, 1), device=images.device) for _ in range(2))
+    rows = (torch.arange(height, device=images.device) + dy)[:, None, :, None]
+    cols = (torch.arange(width, device=images.device) + dx)[:, None, None, :]
+    return padded[torch.arange(batch)[:, None, None, None], torch.arange(channels)[None, :, None, None], rows, cols]
 
 
 class SnapshotReplayBuffer(DictReplayBuffer):
@@ -155,7 +172,12 @@ class SnapshotSAC(SAC):
     """SAC whose update runs the snapshot CNN once with its gradient (critic loss) and the target CNN once.
 
     Same losses as SB3's `SAC.train` (one-step targets, automatic entropy); the actor and the actor loss's Q read
-    the CNN output of this update's critic step, detached."""
+    the CNN output of this update's critic step, detached. image_shift > 0: random_shift on the sampled snapshots,
+    drawn independently for the online and the target CNN."""
+
+    def __init__(self, *args, image_shift: int = 0, **kwargs):
+        self.image_shift = image_shift  # saved with the model, so a restored run goes on augmenting alike
+        super().__init__(*args, **kwargs)
 
     def _pi(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(action, log-probability) of the actor's squashed Gaussian on given features."""
@@ -182,7 +204,7 @@ class SnapshotSAC(SAC):
             obs = preprocess_obs(data.observations, self.observation_space, self.policy.normalize_images)
             image = obs["image"]  # also the next observation's image: one snapshot per episode
             p, next_p = obs["p"], data.next_observations["p"]
-            v = encoder.encode(image)
+            v = encoder.encode(random_shift(image, self.image_shift))
             v_fixed = v.detach()
 
             actions_pi, log_prob = self._pi(encoder.join(v_fixed, p))
@@ -199,7 +221,8 @@ class SnapshotSAC(SAC):
 
             with torch.no_grad():
                 next_actions, next_log_prob = self._pi(encoder.join(v_fixed, next_p))
-                next_features = target_encoder.join(target_encoder.encode(image), next_p)
+                next_features = target_encoder.join(target_encoder.encode(random_shift(image, self.image_shift)),
+                                                    next_p)
                 next_q = torch.min(torch.cat(self._q(self.critic_target, next_features, next_actions), dim=1),
                                    dim=1, keepdim=True).values
                 target_q = data.rewards + (1 - data.dones) * self.gamma * (next_q - ent_coef * next_log_prob)
