@@ -29,6 +29,7 @@ overwrite a result. At the end `robustness/` holds the report over every evaluat
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import tomllib
 from dataclasses import dataclass
@@ -177,6 +178,7 @@ def stale_evaluations(jobs: list[Job]) -> list[str]:
     from adaptgrasp.learning.train import newest_policy_step
 
     training = {job.out: job.config.total_steps for job in jobs if job.kind == "train" and not job.done()}
+    newest = functools.cache(newest_policy_step)  # one read of each run's model, however many evaluations it has
     stale = []
     for job in jobs:
         if job.kind != "eval" or not job.done():
@@ -184,8 +186,8 @@ def stale_evaluations(jobs: list[Job]) -> list[str]:
         step = json.loads((job.out / "summary.json").read_text()).get("policy_step")
         if job.run in training:
             stale.append(f"{job.out}: policy step {step}, and this study trains {job.run} on to {training[job.run]}")
-        elif step is not None and step != (newest := newest_policy_step(job.run)):
-            stale.append(f"{job.out}: policy step {step}, but {job.run}'s newest policy is at step {newest}")
+        elif step is not None and step != newest(job.run):
+            stale.append(f"{job.out}: policy step {step}, but {job.run}'s newest policy is at step {newest(job.run)}")
     return stale
 
 
