@@ -311,6 +311,12 @@ def test_random_shift_crops_each_edge_padded_image_at_its_own_offset():
         assert len(found) == 1, b  # a crop of its own padded image, both channels shifted alike
         offsets.append(found[0])
     assert len(set(offsets)) > 5  # drawn per image: 64 images share one offset with probability 25^-63
+    # SnapshotSAC shifts the replay's uint8 snapshots before scaling them: the same crop for the same draws
+    torch.manual_seed(3)
+    as_float = random_shift(images, 2)
+    torch.manual_seed(3)
+    as_uint8 = random_shift((images % 256).to(torch.uint8), 2)
+    assert as_uint8.dtype == torch.uint8 and torch.equal(as_uint8.float(), as_float % 256)
 
 
 def test_visual_image_shift_is_saved_with_the_run_and_used_for_both_cnns(tmp_path, monkeypatch):
@@ -340,6 +346,7 @@ def test_visual_image_shift_is_saved_with_the_run_and_used_for_both_cnns(tmp_pat
     assert len(calls) == 4 and all(pad == 2 for _, _, pad in calls)  # online and target CNN, each update
     for (image, online, _), (same, target, _) in zip(calls[::2], calls[1::2]):
         assert torch.equal(image, same) and not torch.equal(online, image) and not torch.equal(online, target)
+        assert image.dtype == torch.uint8  # shifted before scaling, a quarter of the bytes to gather
 
 
 def _space(size=8):

@@ -182,6 +182,12 @@ class SnapshotSAC(SAC):
         self.image_shift = image_shift  # saved with the model, so a restored run goes on augmenting alike
         super().__init__(*args, **kwargs)
 
+    def _scaled(self, images: torch.Tensor) -> torch.Tensor:
+        """Sampled snapshots as the CNN takes them. The shift comes before this, on the uint8 snapshots: the same
+        pixels, with a quarter of the bytes to gather (shift and scale of a batch: ~10 ms, against ~20 ms the other
+        way round, on one core beside two training runs)."""
+        return preprocess_obs(images, self.observation_space["image"], self.policy.normalize_images)
+
     def _pi(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(action, log-probability) of the actor's squashed Gaussian on given features."""
         latent = self.actor.latent_pi(features)
@@ -204,10 +210,9 @@ class SnapshotSAC(SAC):
         ent_coef_losses, ent_coefs, actor_losses, critic_losses = [], [], [], []
         for gradient_step in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            obs = preprocess_obs(data.observations, self.observation_space, self.policy.normalize_images)
-            image = obs["image"]  # also the next observation's image: one snapshot per episode
-            p, next_p = obs["p"], data.next_observations["p"]
-            v = encoder.encode(random_shift(image, self.image_shift))
+            image = data.observations["image"]  # also the next observation's image: one snapshot per episode
+            p, next_p = data.observations["p"], data.next_observations["p"]  # join makes them float
+            v = encoder.encode(self._scaled(random_shift(image, self.image_shift)))
             v_fixed = v.detach()
 
             actions_pi, log_prob = self._pi(encoder.join(v_fixed, p))
@@ -224,8 +229,8 @@ class SnapshotSAC(SAC):
 
             with torch.no_grad():
                 next_actions, next_log_prob = self._pi(encoder.join(v_fixed, next_p))
-                next_features = target_encoder.join(target_encoder.encode(random_shift(image, self.image_shift)),
-                                                    next_p)
+                next_v = target_encoder.encode(self._scaled(random_shift(image, self.image_shift)))
+                next_features = target_encoder.join(next_v, next_p)
                 next_q = torch.min(torch.cat(self._q(self.critic_target, next_features, next_actions), dim=1),
                                    dim=1, keepdim=True).values
                 target_q = data.rewards + (1 - data.dones) * self.gamma * (next_q - ent_coef * next_log_prob)
