@@ -15,6 +15,13 @@ def test_sac_update_benchmark_measures_each_setting():
     assert set(result["visual"]["ms_per_update"]) == {"sb3_sac_separate_cnns", "snapshot_sac_one_cnn",
                                                       "snapshot_sac_one_cnn_image_shift4"}
     assert all(ms > 0 for ms in result["visual"]["ms_per_update"].values())
+    # training's heap settings serve each update from memory the process already holds; glibc's defaults fault
+    # fresh pages in every update (tens of thousands for the 16 MB snapshot batches)
+    default = result["visual_glibc_default_heap"]
+    assert default["heap"] == "glibc default"
+    assert set(default["ms_per_update"]) == set(result["visual"]["ms_per_update"])
+    for name, faults in result["visual"]["page_faults_per_update"].items():
+        assert faults < default["page_faults_per_update"][name] / 4, name
     with pytest.raises(ValueError, match="repeats"):
         sac_updates(repeats=0)
 

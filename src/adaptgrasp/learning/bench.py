@@ -3,7 +3,8 @@
 `bench sac`: milliseconds per SAC update (SB3, batch 256, 256 x 256, the latent_env observation size) with the
 default and the fused Adam, on 2 and on 1 torch threads; the learner bounds training speed on a CPU. Also the
 visual variant's update, SB3's (separate actor and critic CNNs) against `SnapshotSAC`'s (one CNN), and the latter
-with DrQ's random-shift augmentation (TrainConfig.image_shift).
+with DrQ's random-shift augmentation (TrainConfig.image_shift); on the heap settings training runs with
+(learning.heap.keep_freed_memory) and, in a fresh process, on glibc's defaults, with page faults per update.
 
 `bench observability`: can any policy of an observation act like the oracle? Behaviour cloning says.
 
@@ -15,7 +16,12 @@ oracle acts on: no reinforcement learner on it can do better than that gap allow
 
 from __future__ import annotations
 
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+
 import numpy as np
+
+from adaptgrasp.learning.heap import keep_freed_memory
 
 BC_SEED = 3_000_000
 """Oracle episodes use seeds BC_SEED + i, the rollouts BC_SEED + 100,000 + i."""
@@ -95,8 +101,10 @@ def _spaces_only_env(observation_space, act_dim: int):
     return SpacesOnly()
 
 
-def _time_updates(model, repeats: int, updates: int) -> float:
-    """Median ms per update over `repeats` calls of `updates` updates each, after a warm-up."""
+def _time_updates(model, repeats: int, updates: int) -> dict:
+    """Median ms per update over `repeats` calls of `updates` updates each, after a warm-up; with the page faults
+    per update and the share of the process's CPU time spent in the kernel over those calls."""
+    import resource
     import time
 
     from stable_baselines3.common.logger import configure
@@ -104,11 +112,16 @@ def _time_updates(model, repeats: int, updates: int) -> float:
     model.set_logger(configure(None, []))
     model.train(gradient_steps=2, batch_size=256)  # warm-up
     times = []
+    before = resource.getrusage(resource.RUSAGE_SELF)
     for _ in range(repeats):
         start = time.perf_counter()
         model.train(gradient_steps=updates, batch_size=256)
         times.append((time.perf_counter() - start) / updates * 1e3)
-    return round(float(np.median(times)), 2)
+    after = resource.getrusage(resource.RUSAGE_SELF)
+    kernel = after.ru_stime - before.ru_stime
+    return {"ms": round(float(np.median(times)), 2),
+            "page_faults": round((after.ru_minflt - before.ru_minflt) / (repeats * updates), 1),
+            "kernel_share": round(kernel / max(kernel + after.ru_utime - before.ru_utime, 1e-9), 3)}
 
 
 def sac_updates(repeats: int = 5, updates: int = 80, obs_dim: int = 45, seed: int = 0) -> dict:
@@ -121,6 +134,7 @@ def sac_updates(repeats: int = 5, updates: int = 80, obs_dim: int = 45, seed: in
 
     if repeats < 1 or updates < 1:
         raise ValueError("repeats and updates must be >= 1")
+    keep_freed_memory()  # as `adaptgrasp train` does
     rng = np.random.default_rng(seed)
     result = {"machine": machine(), "batch_size": 256, "net_arch": [256, 256], "obs_dim": obs_dim, "act_dim": 4,
               "updates_per_repeat": updates, "repeats": repeats, "ms_per_update": {}}
@@ -137,17 +151,23 @@ def sac_updates(repeats: int = 5, updates: int = 80, obs_dim: int = 45, seed: in
             for _ in range(2_000):
                 buffer.add(rng.uniform(-1, 1, (1, obs_dim)), rng.uniform(-1, 1, (1, obs_dim)),
                            rng.uniform(-1, 1, (1, 4)), rng.normal(size=1), np.array([False]), [{}])
-            result["ms_per_update"][f"{name}_threads{threads}"] = _time_updates(model, repeats, updates)
-        torch.set_num_threads(2)
+            result["ms_per_update"][f"{name}_threads{threads}"] = _time_updates(model, repeats, updates)["ms"]
         result["visual"] = visual_updates(repeats, max(1, updates // 8), seed)
+        # the same in a fresh process on glibc's default heap settings, which training no longer runs on
+        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+            result["visual_glibc_default_heap"] = pool.submit(visual_updates, repeats, max(1, updates // 8), seed,
+                                                              False).result()
     finally:
         torch.set_num_threads(threads_before)
     return result
 
 
-def visual_updates(repeats: int, updates: int, seed: int = 0) -> dict:
-    """ms per update of the visual variant (64 x 64 RGB-D snapshot, fused Adam): SB3's SAC with its separate actor
-    and critic CNNs against `SnapshotSAC` (one CNN, trained by the critic loss), on the same replay contents."""
+def visual_updates(repeats: int, updates: int, seed: int = 0, keep_heap: bool = True) -> dict:
+    """ms per update of the visual variant (64 x 64 RGB-D snapshot, fused Adam, 2 torch threads): SB3's SAC with its
+    separate actor and critic CNNs against `SnapshotSAC` (one CNN, trained by the critic loss), on the same replay
+    contents; with page faults per update and the kernel's share of CPU time. keep_heap: `keep_freed_memory` first,
+    as training does (it holds for the rest of the process)."""
+    import torch
     from gymnasium import spaces
     from stable_baselines3 import SAC
 
@@ -158,8 +178,12 @@ def visual_updates(repeats: int, updates: int, seed: int = 0) -> dict:
                          "p": spaces.Box(-np.inf, np.inf, (5,), np.float32)})
     rng = np.random.default_rng(seed)
     episodes = [rng.integers(0, 256, (1, 4, IMAGE_SIZE, IMAGE_SIZE), dtype=np.uint8) for _ in range(80)]
+    if keep_heap:
+        keep_freed_memory()
+    torch.set_num_threads(2)
     result = {"image": [4, IMAGE_SIZE, IMAGE_SIZE], "torch_threads": 2, "updates_per_repeat": updates,
-              "ms_per_update": {}}
+              "heap": "kept (keep_freed_memory)" if keep_heap else "glibc default", "ms_per_update": {},
+              "page_faults_per_update": {}, "kernel_share": {}}
     for name, learner, policy, extra in (("sb3_sac_separate_cnns", SAC, "MultiInputPolicy", {}),
                                          ("snapshot_sac_one_cnn", SnapshotSAC, SnapshotSACPolicy, {}),
                                          ("snapshot_sac_one_cnn_image_shift4", SnapshotSAC, SnapshotSACPolicy,
@@ -175,5 +199,8 @@ def visual_updates(repeats: int, updates: int, seed: int = 0) -> dict:
             nxt = {"image": episodes[i // 25], "p": rng.uniform(-1, 1, (1, 5)).astype(np.float32)}
             model.replay_buffer.add(obs, nxt, rng.uniform(-1, 1, (1, 4)), rng.normal(size=1),
                                     np.array([i % 25 == 24]), [{}])
-        result["ms_per_update"][name] = _time_updates(model, repeats, updates)
+        timing = _time_updates(model, repeats, updates)
+        result["ms_per_update"][name] = timing["ms"]
+        result["page_faults_per_update"][name] = timing["page_faults"]
+        result["kernel_share"][name] = timing["kernel_share"]
     return result

@@ -27,6 +27,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from adaptgrasp.learning.config import TrainConfig
+from adaptgrasp.learning.heap import keep_freed_memory
 from adaptgrasp.learning.variants import make_variant_env
 
 EPISODE_FIELDS = ("step", "success", "return", "length", "failure")
@@ -259,6 +260,7 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
     out.mkdir(parents=True, exist_ok=True)
     config_path.write_text(json.dumps(config.to_dict(), indent=1))
     torch.set_num_threads(threads)
+    keep_freed_memory()
 
     checkpoint = latest_checkpoint(out) if resume else None
     episodes_done = 0
