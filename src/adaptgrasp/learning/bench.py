@@ -134,7 +134,6 @@ def sac_updates(repeats: int = 5, updates: int = 80, obs_dim: int = 45, seed: in
 
     if repeats < 1 or updates < 1:
         raise ValueError("repeats and updates must be >= 1")
-    keep_freed_memory()  # as `adaptgrasp train` does
     rng = np.random.default_rng(seed)
     result = {"machine": machine(), "batch_size": 256, "net_arch": [256, 256], "obs_dim": obs_dim, "act_dim": 4,
               "updates_per_repeat": updates, "repeats": repeats, "ms_per_update": {}}
@@ -153,7 +152,7 @@ def sac_updates(repeats: int = 5, updates: int = 80, obs_dim: int = 45, seed: in
                            rng.uniform(-1, 1, (1, 4)), rng.normal(size=1), np.array([False]), [{}])
             result["ms_per_update"][f"{name}_threads{threads}"] = _time_updates(model, repeats, updates)["ms"]
         result["visual"] = visual_updates(repeats, max(1, updates // 8), seed)
-        # the same in a fresh process on glibc's default heap settings, which training no longer runs on
+        # the same in a fresh process on glibc's default heap settings, which visual training no longer runs on
         with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
             result["visual_glibc_default_heap"] = pool.submit(visual_updates, repeats, max(1, updates // 8), seed,
                                                               False).result()

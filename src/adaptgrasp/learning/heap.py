@@ -5,7 +5,9 @@ mmap'd pages and trims the heap top once 2x that is free, so every update's batc
 float batch is 16 MB) arrive as new pages the kernel must fault in and zero: a visual run spent ~28 % of its CPU time
 in the kernel at ~140k page faults per second (read from /proc beside a second run). With both thresholds pinned
 the snapshot SAC update faults in no pages at all after its first, against ~41k per update on the defaults
-(`adaptgrasp bench sac`, benchmarks/results/sac_update_xeon_2026-12-17_heap.json)."""
+(`adaptgrasp bench sac`, benchmarks/results/sac_update_xeon_2026-12-17_heap.json). Training on the visual variant
+does this; the MLP variants' updates fault in ~30 pages each on the defaults, and pinned thresholds did not make
+them faster."""
 
 from __future__ import annotations
 

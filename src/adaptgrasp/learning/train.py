@@ -260,7 +260,8 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
     out.mkdir(parents=True, exist_ok=True)
     config_path.write_text(json.dumps(config.to_dict(), indent=1))
     torch.set_num_threads(threads)
-    keep_freed_memory()
+    if config.variant == "visual":
+        keep_freed_memory()  # its 16 MB snapshot batches; the MLP variants' updates fault in a few pages at most
 
     checkpoint = latest_checkpoint(out) if resume else None
     episodes_done = 0
