@@ -332,6 +332,10 @@ def test_visual_image_shift_is_saved_with_the_run_and_used_for_both_cnns(tmp_pat
     train(out, config, progress=False)
     model = restore(latest_checkpoint(out))
     assert model.image_shift == 2 and load_policy(out).image_shift == 2
+    from stable_baselines3.common.preprocessing import preprocess_obs
+
+    images = torch.randint(0, 256, (3, *model.observation_space["image"].shape), dtype=torch.uint8)
+    assert torch.equal(model._scaled(images), preprocess_obs(images, model.observation_space["image"]))  # SB3's values
 
     calls = []
     original = visual.random_shift

@@ -23,7 +23,6 @@ import torch
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import DictReplayBuffer
-from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.utils import polyak_update
@@ -183,10 +182,12 @@ class SnapshotSAC(SAC):
         super().__init__(*args, **kwargs)
 
     def _scaled(self, images: torch.Tensor) -> torch.Tensor:
-        """Sampled snapshots as the CNN takes them. The shift comes before this, on the uint8 snapshots: the same
-        pixels, with a quarter of the bytes to gather (shift and scale of a batch: ~10 ms, against ~20 ms the other
-        way round, on one core beside two training runs)."""
-        return preprocess_obs(images, self.observation_space["image"], self.policy.normalize_images)
+        """Sampled snapshots as the CNN takes them: SB3's preprocess_obs (float() / 255) with the division in place,
+        the same values with one 16 MB batch and one pass fewer (~1.6 against ~6.7 ms a batch on a busy core). The
+        shift comes before this, on the uint8 snapshots: the same pixels, with a quarter of the bytes to gather
+        (shift and scale of a batch: ~10 ms, against ~20 ms the other way round)."""
+        images = images.float()
+        return images.div_(255.0) if self.policy.normalize_images else images
 
     def _pi(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(action, log-probability) of the actor's squashed Gaussian on given features."""
