@@ -213,7 +213,8 @@ class SnapshotSAC(SAC):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             image = data.observations["image"]  # also the next observation's image: one snapshot per episode
             p, next_p = data.observations["p"], data.next_observations["p"]  # join makes them float
-            v = encoder.encode(self._scaled(random_shift(image, self.image_shift)))
+            online_image = self._scaled(random_shift(image, self.image_shift))
+            v = encoder.encode(online_image)
             v_fixed = v.detach()
 
             actions_pi, log_prob = self._pi(encoder.join(v_fixed, p))
@@ -230,7 +231,9 @@ class SnapshotSAC(SAC):
 
             with torch.no_grad():
                 next_actions, next_log_prob = self._pi(encoder.join(v_fixed, next_p))
-                next_v = target_encoder.encode(self._scaled(random_shift(image, self.image_shift)))
+                # unshifted, both CNNs read the one scaled batch; shifted, the target draws its own shift
+                target_image = self._scaled(random_shift(image, self.image_shift)) if self.image_shift else online_image
+                next_v = target_encoder.encode(target_image)
                 next_features = target_encoder.join(next_v, next_p)
                 next_q = torch.min(torch.cat(self._q(self.critic_target, next_features, next_actions), dim=1),
                                    dim=1, keepdim=True).values
