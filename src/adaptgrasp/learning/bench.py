@@ -4,7 +4,7 @@
 default and the fused Adam, on 2 and on 1 torch threads; the learner bounds training speed on a CPU. Also the
 visual variant's update, SB3's (separate actor and critic CNNs) against `SnapshotSAC`'s (one CNN), and the latter
 with DrQ's random-shift augmentation (TrainConfig.image_shift); on the heap settings training runs with
-(learning.heap.keep_freed_memory) and, in a fresh process, on glibc's defaults, with page faults per update.
+(learning.heap.keep_freed_memory) and on glibc's defaults, each in a fresh process, with page faults per update.
 
 `bench observability`: can any policy of an observation act like the oracle? Behaviour cloning says.
 
@@ -151,11 +151,11 @@ def sac_updates(repeats: int = 5, updates: int = 80, obs_dim: int = 45, seed: in
                 buffer.add(rng.uniform(-1, 1, (1, obs_dim)), rng.uniform(-1, 1, (1, obs_dim)),
                            rng.uniform(-1, 1, (1, 4)), rng.normal(size=1), np.array([False]), [{}])
             result["ms_per_update"][f"{name}_threads{threads}"] = _time_updates(model, repeats, updates)["ms"]
-        result["visual"] = visual_updates(repeats, max(1, updates // 8), seed)
-        # the same in a fresh process on glibc's default heap settings, which visual training no longer runs on
-        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-            result["visual_glibc_default_heap"] = pool.submit(visual_updates, repeats, max(1, updates // 8), seed,
-                                                              False).result()
+        # each heap setting in a fresh process: mallopt holds for the rest of a process, and neither arm should
+        # inherit the heap another left behind (nor this one, in a test session, the pinned thresholds)
+        for key, keep_heap in (("visual", True), ("visual_glibc_default_heap", False)):
+            with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+                result[key] = pool.submit(visual_updates, repeats, max(1, updates // 8), seed, keep_heap).result()
     finally:
         torch.set_num_threads(threads_before)
     return result
@@ -165,7 +165,7 @@ def visual_updates(repeats: int, updates: int, seed: int = 0, keep_heap: bool = 
     """ms per update of the visual variant (64 x 64 RGB-D snapshot, fused Adam, 2 torch threads): SB3's SAC with its
     separate actor and critic CNNs against `SnapshotSAC` (one CNN, trained by the critic loss), on the same replay
     contents; with page faults per update and the kernel's share of CPU time. keep_heap: `keep_freed_memory` first,
-    as training does (it holds for the rest of the process)."""
+    as visual training does (it holds for the rest of the process: `sac_updates` runs each setting in its own)."""
     import torch
     from gymnasium import spaces
     from stable_baselines3 import SAC

@@ -4,7 +4,7 @@ glibc serves blocks above its mmap threshold (128 kB, rising to at most 32 MB as
 mmap'd pages and trims the heap top once 2x that is free, so every update's batch-sized tensors (a 256-snapshot RGB-D
 float batch is 16 MB) arrive as new pages the kernel must fault in and zero: a visual run spent ~28 % of its CPU time
 in the kernel at ~140k page faults per second (read from /proc beside a second run). With both thresholds pinned
-the snapshot SAC update faults in no pages at all after its first, against ~41k per update on the defaults
+the snapshot SAC update faults in 0-16 pages after warm-up, against 24k-47k per update on the defaults
 (`adaptgrasp bench sac`, benchmarks/results/sac_update_xeon_2026-12-17_heap.json). Training on the visual variant
 does this; the MLP variants' updates fault in ~30 pages each on the defaults, and pinned thresholds did not make
 them faster."""
