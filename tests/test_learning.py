@@ -12,7 +12,7 @@ from gymnasium import spaces
 
 from adaptgrasp.learning import visual
 from adaptgrasp.learning.config import TaskOptions, TrainConfig
-from adaptgrasp.learning.train import latest_checkpoint, load_policy, restore, train
+from adaptgrasp.learning.train import latest_checkpoint, load_policy, model_at, policy_steps, restore, train
 from adaptgrasp.learning.visual import SnapshotReplayBuffer, random_shift
 
 EASY = TaskOptions(randomize_physics=False, object_ids=("box/0",), gripper_ids=(0,))
@@ -168,6 +168,27 @@ def test_a_run_resumed_to_more_steps_is_loaded_from_its_newest_checkpoint(tmp_pa
     assert load_policy(out).num_timesteps == 600
     shutil.rmtree(out / "final")
     assert load_policy(out).num_timesteps == 600
+
+
+def test_every_checkpoint_keeps_its_policy_so_a_run_can_be_evaluated_at_that_step(tmp_path):
+    out = tmp_path / "run"
+    train(out, TrainConfig(variant="state", total_steps=600, **TINY), progress=False)
+    # the 300-step checkpoint was replaced by the 600-step one; its policy stays, sharing the checkpoint's bytes
+    assert [p.name for p in (out / "checkpoints").glob("step_*")] == ["step_600"]
+    assert policy_steps(out) == [300, 600]
+    assert (out / "policies" / "step_600.zip").stat().st_ino == (latest_checkpoint(out) / "model.zip").stat().st_ino
+    early, late = load_policy(out, 300), load_policy(out, 600)
+    assert (early.num_timesteps, late.num_timesteps) == (300, 600)
+    assert not all(torch.equal(a, b) for a, b in zip(early.policy.state_dict().values(),
+                                                     late.policy.state_dict().values()))
+    assert load_policy(out).num_timesteps == 600
+    with pytest.raises(ValueError, match=r"no policy at step 450; it has steps \[300, 600\]"):
+        model_at(out, 450)
+
+    # a run checkpointed before policies/ existed: a resume keeps the policy of the checkpoint it starts from
+    shutil.rmtree(out / "policies")
+    train(out, TrainConfig(variant="state", total_steps=900, **TINY), resume=True, progress=False)
+    assert policy_steps(out) == [600, 900]
 
 
 def test_e_scale_reaches_actor_and_critics_and_survives_save_and_load(tmp_path, grammar_dir):

@@ -147,6 +147,23 @@ def test_arm_label_comes_from_the_run_config_when_the_run_is_present(tmp_path):
     assert set(section["variants"]) == {"latent_env (e_scale 1)", "latent_env"}
 
 
+def test_one_run_evaluated_at_two_pinned_steps_is_two_arms(tmp_path):
+    cells = [{"mu_obj": 0.2}, {"mu_obj": 1.0}]
+    folders = []
+    for name, pinned, succeeds in (("at40k", 40_000, False), ("at100k", 100_000, True), ("newest", None, True),
+                                   ("at12345", 12_345, True)):
+        records = [_record(c, i, succeeds, None if succeeds else "slip", mu_obj=cells[c]["mu_obj"])
+                   for c in range(2) for i in range(10)]
+        _write_eval(tmp_path / name, "visual", 0, records, cells)
+        summary = json.loads((tmp_path / name / "summary.json").read_text())
+        (tmp_path / name / "summary.json").write_text(json.dumps({**summary, "pinned_step": pinned}))
+        folders.append(tmp_path / name)
+    (section,) = robustness(folders, tmp_path / "out")["sections"]
+    assert set(section["variants"]) == {"visual @40k", "visual @100k", "visual", "visual @12345"}
+    assert section["variants"]["visual @40k"][0]["mean"] == 0.0
+    assert section["variants"]["visual @100k"][0]["mean"] == 1.0
+
+
 def test_report_command_gains_the_robustness_section(tmp_path, capsys):
     from adaptgrasp.cli import main
 

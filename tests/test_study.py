@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from adaptgrasp.study import _init_ray, load_study, run_study
+from adaptgrasp.study import Job, _init_ray, load_study, run_study, stale_evaluations
 
 STUDY = """
 [train]
@@ -80,6 +80,43 @@ def test_two_job_study_on_local_ray_a_rerun_does_nothing_and_stale_evaluations_a
     with pytest.raises(ValueError, match="this study trains .*state_seed0 on to 400"):
         run_study(longer, out)
     assert (run / "summary.json").stat().st_mtime_ns == stamp
+
+
+def _run_with_policies(folder, steps):
+    """A run folder as load_study sees it: its config and the kept policies of its checkpoints."""
+    from adaptgrasp.learning.config import TrainConfig
+
+    (folder / "policies").mkdir(parents=True)
+    (folder / "config.json").write_text(json.dumps(TrainConfig(variant="state").to_dict()))
+    for step in steps:
+        (folder / "policies" / f"step_{step}.zip").write_bytes(b"")
+
+
+def test_a_study_run_entry_can_pin_a_policy_step(tmp_path):
+    run = tmp_path / "visual_seed0"
+    _run_with_policies(run, [200, 400])
+    path = tmp_path / "study.toml"
+    path.write_text(f"runs = ['{run}@200', '{run}@400']\n[[eval]]\nname = 'a'\nepisodes = 1\n")
+    jobs = load_study(path, tmp_path / "out")["jobs"]
+    assert [(job.out.name, job.run, job.step) for job in jobs] == [("visual_seed0@200", run, 200),
+                                                                    ("visual_seed0@400", run, 400)]
+    for entry, match in ((f"{run}@300", r"study runs: .*no policy at step 300; it has steps \[200, 400\]"),
+                         (f"{run}@2e5", "must be an environment step"),
+                         (f"{tmp_path}/nowhere@200", "not a training run folder")):
+        path.write_text(f"runs = ['{entry}']\n[[eval]]\nname = 'a'\nepisodes = 1\n")
+        with pytest.raises(ValueError, match=match):
+            load_study(path, tmp_path / "out")
+
+    # a finished evaluation of a pinned step is checked against the pin, not against the run's newest policy
+    from adaptgrasp.evaluation.evaluate import EvalSpec
+
+    out = tmp_path / "out" / "evals" / "a" / "visual_seed0@200"
+    out.mkdir(parents=True)
+    (out / "summary.json").write_text(json.dumps({"policy_step": 200}))
+    assert stale_evaluations([Job("eval", out, EvalSpec(), run=run, step=200)]) == []
+    (out / "summary.json").write_text(json.dumps({"policy_step": 400}))
+    (stale,) = stale_evaluations([Job("eval", out, EvalSpec(), run=run, step=200)])
+    assert "policy step 400, but the study pins" in stale
 
 
 def test_study_training_jobs_take_each_variants_defaults_and_the_given_options(tmp_path):

@@ -196,6 +196,9 @@ class Eval:
     """A training run folder (its final policy, else its latest checkpoint)."""
     out: str
     """Result folder (new or empty: results are never overwritten)."""
+    step: int | None = None
+    """Evaluate the run's policy at this environment step (one of its checkpoints, kept in RUN/policies/) instead
+    of its newest."""
     spec: tyro.conf.OmitArgPrefixes[EvalSpec] = field(default_factory=EvalSpec)
 
 
@@ -423,7 +426,7 @@ def _train(cmd: Train) -> int:
 def _eval(cmd: Eval) -> int:
     from adaptgrasp.evaluation.evaluate import evaluate_run
 
-    summary = evaluate_run(cmd.run, cmd.out, cmd.spec)
+    summary = evaluate_run(cmd.run, cmd.out, cmd.spec, step=cmd.step)
     for cell in summary["cells"]:
         low, high = cell["success_ci95"]
         print(f"{cell['physics'] or 'as trained'}: success {cell['success_rate']:.3f} [{low:.3f}, {high:.3f}] "

@@ -8,7 +8,9 @@
     total_steps = 90000
     options = { n_envs = 8 }              # any other TrainConfig field ("task" = TaskOptions fields)
 
-    runs = ["outputs/runs/latent_env_seed0"]   # optional: existing run folders to evaluate as well
+    runs = ["outputs/runs/latent_env_seed0", "outputs/runs/visual_seed0@40000"]
+                                          # optional: existing run folders to evaluate as well; FOLDER@STEP pins
+                                          # the policy at that step (eval --step) -> evals/<name>/<folder>@<step>
 
     [[eval]]                              # any number: every run x every eval -> evals/<name>/<variant>_seed<k>
     name = "held_out_objects"
@@ -52,6 +54,8 @@ class Job:
     """TrainConfig (train) or EvalSpec (eval)."""
     run: Path | None = None
     """The run an evaluation reads."""
+    step: int | None = None
+    """The run's policy step an evaluation reads (None: its newest)."""
 
     def done(self) -> bool:
         if self.kind == "eval":
@@ -84,7 +88,7 @@ def load_study(path, out=None) -> dict:
         raise ValueError(f"study: unknown keys {unknown}; accepted {sorted(STUDY_KEYS)}")
     root = Path(out or study.get("out", "outputs/study"))
     jobs: list[Job] = []
-    runs: list[Path] = []
+    runs: list[tuple[Path, int | None]] = []
     train = study.get("train")
     if train is not None:
         unknown = sorted(set(train) - TRAIN_KEYS)
@@ -100,11 +104,9 @@ def load_study(path, out=None) -> dict:
                                        train.get("options", {}))
                 folder = root / "runs" / f"{variant}_seed{seed}"
                 jobs.append(Job("train", folder, config))
-                runs.append(folder)
-    for run in study.get("runs", []):
-        if not (Path(run) / "config.json").exists():
-            raise ValueError(f"study runs: {run} is not a training run folder (no config.json)")
-        runs.append(Path(run))
+                runs.append((folder, None))
+    for entry in study.get("runs", []):
+        runs.append(_pinned_run(entry))
     names = set()
     for entry in study.get("eval", []):
         entry = dict(entry)
@@ -118,8 +120,9 @@ def load_study(path, out=None) -> dict:
             raise ValueError(f"study eval {name!r}: unknown EvalSpec fields {unknown}")
         spec = EvalSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in entry.items()})
         spec.cells()
-        for run in runs:
-            jobs.append(Job("eval", root / "evals" / name / run.name, spec, run=run))
+        for run, step in runs:
+            folder = run.name if step is None else f"{run.name}@{step}"
+            jobs.append(Job("eval", root / "evals" / name / folder, spec, run=run, step=step))
     if not jobs:
         raise ValueError("study: nothing to do (give [train] and/or runs, and [[eval]] entries)")
     cpus = {k: study.get(k, default) for k, default in (("train_cpus", 2), ("eval_cpus", 1))}
@@ -127,6 +130,27 @@ def load_study(path, out=None) -> dict:
         if not isinstance(value, (int, float)) or value <= 0:
             raise ValueError(f"study {key} must be a number > 0, got {value!r}")
     return {"out": root, "jobs": jobs, **cpus}
+
+
+def _pinned_run(entry: str) -> tuple[Path, int | None]:
+    """A study `runs` entry, FOLDER or FOLDER@STEP, as (folder, step), checked: the folder holds a run and, with a
+    step, its policy at that step."""
+    from adaptgrasp.learning.train import model_at
+
+    entry = str(entry)
+    folder, at, step_text = entry.rpartition("@") if "@" in entry and not Path(entry, "config.json").exists() \
+        else (entry, "", "")
+    if at and not step_text.isdigit():
+        raise ValueError(f"study runs: {entry!r}: the part after '@' must be an environment step, e.g. @40000")
+    run, step = Path(folder), int(step_text) if at else None
+    if not (run / "config.json").exists():
+        raise ValueError(f"study runs: {folder} is not a training run folder (no config.json)")
+    if step is not None:
+        try:
+            model_at(run, step)
+        except ValueError as error:
+            raise ValueError(f"study runs: {error}") from None
+    return run, step
 
 
 def _train_job(cwd: str, out: str, config: TrainConfig, threads: int = 2) -> str:
@@ -139,13 +163,13 @@ def _train_job(cwd: str, out: str, config: TrainConfig, threads: int = 2) -> str
     return out
 
 
-def _eval_job(cwd: str, run: str, out: str, spec: EvalSpec, _after=None) -> str:
+def _eval_job(cwd: str, run: str, out: str, spec: EvalSpec, step: int | None = None, _after=None) -> str:
     import os
 
     from adaptgrasp.evaluation.evaluate import evaluate_run
 
     os.chdir(cwd)
-    evaluate_run(run, out, spec, progress=False)
+    evaluate_run(run, out, spec, progress=False, step=step)
     return out
 
 
@@ -173,8 +197,9 @@ def _init_ray(address: str | None) -> None:
 
 
 def stale_evaluations(jobs: list[Job]) -> list[str]:
-    """The finished evaluations made of an older policy than their run's newest, or of a run this study trains on:
-    one line each. Evaluations written before summaries recorded policy_step (2026-12-17) cannot be checked."""
+    """The finished evaluations made of another policy than the one they name (their run's newest, or the pinned
+    step), or of a run this study trains on: one line each. Evaluations written before summaries recorded
+    policy_step (2026-12-17) cannot be checked."""
     from adaptgrasp.learning.train import newest_policy_step
 
     training = {job.out: job.config.total_steps for job in jobs if job.kind == "train" and not job.done()}
@@ -186,6 +211,9 @@ def stale_evaluations(jobs: list[Job]) -> list[str]:
         step = json.loads((job.out / "summary.json").read_text()).get("policy_step")
         if job.run in training:
             stale.append(f"{job.out}: policy step {step}, and this study trains {job.run} on to {training[job.run]}")
+        elif job.step is not None:
+            if step != job.step:
+                stale.append(f"{job.out}: policy step {step}, but the study pins {job.run} at step {job.step}")
         elif step is not None and step != newest(job.run):
             stale.append(f"{job.out}: policy step {step}, but {job.run}'s newest policy is at step {newest(job.run)}")
     return stale
@@ -223,7 +251,7 @@ def run_study(path, out=None, address: str | None = None) -> dict:
                     job.out.parent.mkdir(parents=True, exist_ok=True)
                     after = trained.get(job.run)  # an evaluation waits for the run it reads
                     refs.append(eval_task.remote(cwd, str(job.run.resolve()), str(job.out.resolve()), job.config,
-                                                 after))
+                                                 job.step, after))
             ran = [str(Path(p)) for p in ray.get(refs)]
         finally:
             if started_here:

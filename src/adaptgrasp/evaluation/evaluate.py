@@ -294,12 +294,13 @@ def summarize(records: list[dict], spec: EvalSpec) -> dict:
     return summary
 
 
-def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool = True) -> dict:
-    """Evaluate a training run's newest policy (learning.train.load_policy) under `spec`; writes
-    out_dir/episodes.jsonl and out_dir/summary.json (an existing non-empty out_dir is refused: results are never
-    overwritten). The summary's policy_step says which policy that was."""
+def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool = True,
+                 step: int | None = None) -> dict:
+    """Evaluate a training run's policy at `step` (default its newest; learning.train.load_policy) under `spec`;
+    writes out_dir/episodes.jsonl and out_dir/summary.json (an existing non-empty out_dir is refused: results are
+    never overwritten). The summary's policy_step says which policy that was, pinned_step whether one was asked for."""
     from adaptgrasp.learning.config import TrainConfig
-    from adaptgrasp.learning.train import load_policy
+    from adaptgrasp.learning.train import load_policy, model_at
     from adaptgrasp.learning.variants import ContextShift, make_variant_env
 
     run, out = Path(run_dir), Path(out_dir)
@@ -311,12 +312,13 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
     config = TrainConfig.from_dict(json.loads(config_path.read_text()))
     base = config.task.task_config()
     spec.cells()  # argument errors now, before loading anything
+    model_at(run, step)  # a missing step too
     task_config = base.replace(**spec.task_overrides(base))
     grammar = None if config.variant in ("state", "visual") else config.grammar
     import torch
 
     torch.set_num_threads(1)  # one observation at a time: more threads only contend with parallel evaluations
-    policy = load_policy(run)
+    policy = load_policy(run, step)
     env = make_variant_env(config.variant, task_config, grammar, encoder=config.encoder_artifact,
                            e_observed=config.e_observed,
                            inner=lambda e: ContextShift(e, spec.e_noise, spec.e_mode, spec.seed,
@@ -326,7 +328,8 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
     finally:
         env.close()
     summary = {"run": str(run), "variant": config.variant, "label": config.label, "seed": config.seed,
-               "policy_step": int(policy.num_timesteps), "train_config": config.to_dict(), **summarize(records, spec)}
+               "policy_step": int(policy.num_timesteps), "pinned_step": step, "train_config": config.to_dict(),
+               **summarize(records, spec)}
     out.mkdir(parents=True, exist_ok=True)
     _write_atomic(out / "episodes.jsonl", "".join(json.dumps(r) + "\n" for r in records))
     _write_atomic(out / "summary.json", json.dumps(summary, indent=1))

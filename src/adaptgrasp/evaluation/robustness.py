@@ -38,7 +38,7 @@ def load_eval(folder) -> dict:
         raise ValueError(f"{folder} is not an `adaptgrasp eval` folder (needs summary.json and episodes.jsonl)")
     summary = json.loads(summary_path.read_text())
     return {"folder": folder, "summary": summary, "records": read_records(records_path),
-            "variant": _label(summary), "seed": summary["seed"],
+            "variant": _label(summary) + _at_step(summary), "seed": summary["seed"],
             "spec_key": _spec_key(summary["spec"])}
 
 
@@ -56,6 +56,15 @@ def _label(summary: dict) -> str:
     if summary.get("label"):
         return _label_before_defaults(summary["label"])
     return TrainConfig.from_dict({"variant": summary["variant"]}).label
+
+
+def _at_step(summary: dict) -> str:
+    """' @40k' for an evaluation of a run's policy at a chosen step (eval --step): one run at two steps is two arms.
+    An evaluation of the newest policy adds nothing, so seeds whose runs ended at their budgets stay one arm."""
+    step = summary.get("pinned_step")
+    if step is None:
+        return ""
+    return f" @{step // 1000}k" if step % 1000 == 0 else f" @{step}"
 
 
 def _label_before_defaults(label: str) -> str:

@@ -7,6 +7,8 @@ Run folder
     tensorboard/         SB3's scalars (rollout/*, train/*, time/fps) plus eval/*, hyperparameters at start
     checkpoints/latest   the newest complete checkpoint: model.zip (policy, critics, optimizers, entropy
                          coefficient), replay.pkl (the replay buffer), state.json (step, episode count, RNG)
+    policies/step_N.zip  the policy of every checkpoint, kept when the checkpoint is replaced (a hard link to its
+                         model.zip, so no extra bytes until then): `adaptgrasp eval RUN --step N` evaluates it
     final/model.zip      the trained policy (written at the end)
 
 Resume (`--resume`) reloads the latest checkpoint and truncates episodes.csv / eval.csv to its step, so nothing a
@@ -151,9 +153,26 @@ def _save_checkpoint(model, out: Path, state: dict) -> None:
     pointer = root / "latest.tmp"
     pointer.write_text(final.name)
     os.replace(pointer, root / "latest")
+    _keep_policy(out, final / "model.zip", model.num_timesteps)
     for old in root.glob("step_*"):
         if old != final:
             shutil.rmtree(old, ignore_errors=True)
+
+
+def _keep_policy(out: Path, model_zip: Path, step: int) -> None:
+    """policies/step_N.zip for a saved model: a hard link (a copy where the file system has none), swapped in
+    atomically; one that exists is left alone."""
+    target = out / "policies" / f"step_{step}.zip"
+    if target.exists():
+        return
+    target.parent.mkdir(exist_ok=True)
+    staging = target.with_name(target.name + ".tmp")
+    staging.unlink(missing_ok=True)
+    try:
+        os.link(model_zip, staging)
+    except OSError:
+        shutil.copy2(model_zip, staging)
+    os.replace(staging, target)
 
 
 def latest_checkpoint(out) -> Path | None:
@@ -272,6 +291,7 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
         for name, fields in (("episodes.csv", EPISODE_FIELDS), ("eval.csv", EVAL_FIELDS)):
             _truncate_csv(out / name, fields, state["step"])
         env_seed += state["step"]  # fresh episodes after a resume, not a replay of the ones already seen
+        _keep_policy(out, checkpoint / "model.zip", state["step"])  # a run checkpointed before policies/ existed
     else:
         for name in ("episodes.csv", "eval.csv"):
             (out / name).unlink(missing_ok=True)
@@ -346,9 +366,38 @@ def _flat(d: dict, prefix: str = "") -> dict:
     return flat
 
 
-def load_policy(run_dir):
-    """The newest SAC model of a run folder (newest_model), without environments."""
-    return _load(newest_model(run_dir))
+def load_policy(run_dir, step: int | None = None):
+    """The SAC model of a run folder at `step` (model_at; default its newest), without environments."""
+    return _load(model_at(run_dir, step))
+
+
+def model_at(run_dir, step: int | None = None) -> Path:
+    """The saved model of a run's policy at environment step `step` (policies/step_N.zip, or the final or latest
+    checkpoint's model when it was saved at that step); None: the newest (newest_model)."""
+    if step is None:
+        return newest_model(run_dir)
+    run = Path(run_dir)
+    kept = run / "policies" / f"step_{step}.zip"
+    if kept.exists():
+        return kept
+    try:
+        newest = newest_model(run)
+    except ValueError:  # neither a final policy nor a checkpoint: the error below says what there is
+        newest = None
+    if newest is not None and _saved_step(newest) == step:
+        return newest
+    raise ValueError(f"{run} has no policy at step {step}; it has steps {policy_steps(run)}")
+
+
+def policy_steps(run_dir) -> list[int]:
+    """The steps at which a run's policy can be evaluated (model_at), ascending."""
+    run = Path(run_dir)
+    steps = {int(p.stem.removeprefix("step_")) for p in (run / "policies").glob("step_*.zip")}
+    try:
+        steps.add(_saved_step(newest_model(run)))
+    except ValueError:  # neither a final policy nor a checkpoint
+        pass
+    return sorted(steps)
 
 
 def newest_model(run_dir) -> Path:
