@@ -36,6 +36,18 @@ def test_bad_input_fails_before_work_with_a_named_field(args, message, capsys):
     assert message in capsys.readouterr().err
 
 
+def test_eval_step_names_the_steps_a_run_has(tmp_path, capsys):
+    from adaptgrasp.learning.config import TrainConfig
+
+    run = tmp_path / "run"
+    (run / "policies").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps(TrainConfig(variant="state").to_dict()))
+    (run / "policies" / "step_200.zip").write_bytes(b"")
+    assert main(["eval", str(run), "--out", str(tmp_path / "e"), "--step", "300"]) == 2
+    assert "no policy at step 300; it has steps [200]" in capsys.readouterr().err
+    assert not (tmp_path / "e").exists()
+
+
 def test_data_commands_write_sets(tmp_path, capsys):
     assert main(["data", "objects", "--n", "12", "--out", str(tmp_path / "objects")]) == 0
     assert json.loads((tmp_path / "objects" / "manifest.json").read_text())["targets"][11]["id"]
