@@ -119,3 +119,39 @@ def test_training_windows_adds_the_last_100k_only_when_no_given_window_reaches_t
     assert list(default) == ["70k-100k", "149k-249k"]
     given = json.loads(_script("training_windows.py", run, "--window", "150000:250000").stdout)["run_seed1"]["windows"]
     assert list(given) == ["150k-250k"]
+
+
+def test_grasp_features_slip_rate_per_tercile():
+    sys.path.insert(0, str(SCRIPTS))
+    try:
+        from grasp_features import slip_by_tercile
+    finally:
+        sys.path.remove(str(SCRIPTS))
+    # nine held episodes; only the three with the most lateral motion slip; one episode never held (no features)
+    rows = [{"outcome": "slip" if i >= 6 else "success", "lateral_cmd": i / 10, "lift_cmd": 1.0} for i in range(9)]
+    rows.append({"outcome": "no_grasp"})
+    result = slip_by_tercile(rows)
+    assert result["lateral_cmd"]["slip_rate"] == [0.0, 0.0, 1.0]
+    assert result["lateral_cmd"]["edges"] == [0.2667, 0.5333]
+    assert "grasp_dz" not in result  # no episode has it
+
+
+def test_grasp_features_records_the_oracles_grasp_and_pairs_episodes(tmp_path):
+    from adaptgrasp.learning.config import TaskOptions, TrainConfig
+    from adaptgrasp.learning.train import train
+
+    run = tmp_path / "run"
+    train(run, TrainConfig(variant="state", total_steps=200, n_envs=2, gradient_steps=1, learning_starts=100,
+                           batch_size=32, buffer_size=1_000, net_arch=(16, 16), eval_every=200, eval_episodes=1,
+                           checkpoint_every=200, demo_episodes=0, task=TaskOptions(randomize_physics=False)),
+          progress=False)
+    result = json.loads(_script("grasp_features.py", run, "--episodes", 3).stdout)
+    assert result["episodes"] == 3 and result["policy_actions"] == "deterministic"
+    for mode in ("fixed", "adaptive"):
+        assert sum(result["paired_outcomes"][mode].values()) == 3
+        assert sum(result["oracles"][mode]["outcomes"].values()) == 3
+    # the oracle closes fully and holds still sideways while it lifts
+    held = result["oracles"]["fixed"]["medians_by_outcome"]["success"]
+    assert held["grip_cmd"] == 1.0 and held["lateral_cmd"] == 0.0 and abs(held["grasp_dxy"]) < 0.01
+    bad = _script("grasp_features.py", run, "--episodes", 0, check=False)
+    assert bad.returncode != 0 and "--episodes must be >= 1" in bad.stderr

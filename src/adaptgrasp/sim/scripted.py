@@ -37,6 +37,10 @@ class ScriptedSettings:
     """Most control steps spent closing; the lift starts as soon as both pads hold the object."""
     grip: float = 1.0
     """Gripper command while closed."""
+    aim_offset: float = 0.0
+    """Aim this far (m) off the object's centre along the gripper's x axis (the fingers' width, which the closing
+    jaws do not re-centre): a diagnostic of how much grasp precision matters
+    (`benchmarks/scripts/grasp_features.py --aim-offsets`)."""
 
 
 def grip_ratio(params: dict, nominal_mass: float, grip_force: float) -> float:
@@ -54,6 +58,8 @@ class ScriptedController:
             raise ValueError(f"scripted mode must be 'fixed' or 'adaptive', got {mode!r}")
         if not 0 < settings.lift_speed <= 1:
             raise ValueError(f"lift_speed must lie in (0, 1], got {settings.lift_speed}")
+        if not (math.isfinite(settings.aim_offset) and abs(settings.aim_offset) <= 0.05):
+            raise ValueError(f"aim_offset must lie in [-0.05, 0.05] m, got {settings.aim_offset}")
         self.mode, self.settings = mode, settings
 
     def lift_speed_for(self, env) -> float:
@@ -84,14 +90,16 @@ class ScriptedController:
         top = env._rest_z + env.target.extents[2] - env.target.rest_height
         grasp_z = max(env._rest_z, TIP_BELOW_TCP + 0.004)
         hover_z = top + TIP_BELOW_TCP + s.hover
-        err_xy = obj[:2] - setpoint[:2]
+        yaw = env._setpoint[3]
+        aim = obj[:2] + s.aim_offset * np.array([math.cos(yaw), math.sin(yaw)])
+        err_xy = aim - setpoint[:2]
         action = np.zeros(env.action_space.shape, dtype=np.float64)
         if self._phase == "approach":
             target_z = max(hover_z, min(setpoint[2], hover_z + 0.05))
             action[:2] = err_xy / scale
             action[2] = (target_z - setpoint[2]) / scale
             action[-1] = -1.0
-            if np.linalg.norm(obj[:2] - tcp[:2]) < 0.004:
+            if np.linalg.norm(aim - tcp[:2]) < 0.004:
                 self._phase = "descend"
         if self._phase == "descend":
             action[:2] = err_xy / scale
