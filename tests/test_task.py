@@ -614,6 +614,20 @@ def test_too_slow_a_lift_is_insufficient_lift(make_env):
         assert max(s[4]["lift_height"] for s in steps) < env.config.lift_height
 
 
+
+def test_the_oracle_aims_off_centre_along_the_fingers_width_when_told(make_env):
+    env = make_env(snapshot=False, randomize_physics=False)
+    for offset in (0.0, 0.006):
+        controller = ScriptedController("fixed", ScriptedSettings(aim_offset=offset))
+        env.reset(seed=0)
+        controller.reset(env)
+        while not env._last_state["grasped"]:
+            env.step(controller.act(env))
+        p = env._last_state["p"]  # object minus TCP; the fingers close along y, their width is along x
+        assert abs(-p[0] - offset) < 0.002 and abs(p[1]) < 0.002
+    with pytest.raises(ValueError, match="aim_offset"):
+        ScriptedController("fixed", ScriptedSettings(aim_offset=0.2))
+
 # ---------------------------------------------------------------------------------------------- 7. bad input
 @pytest.mark.parametrize("bad", [[np.nan, 0, 0, 0], [0, 0, 0, np.inf], [0, -np.inf, 0, 0]])
 def test_non_finite_actions_raise_and_leave_the_state_alone(make_env, bad):
