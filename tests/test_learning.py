@@ -61,6 +61,22 @@ def test_e_inputs_critic_is_for_latent_env_only_and_names_its_arm():
     assert TrainConfig(variant="latent_env").label == "latent_env"
 
 
+def test_sac_settings_that_change_learning_name_their_arm():
+    # a report must never average a UTD-1 or low-entropy run with the default runs as seeds of one arm
+    assert TrainConfig(gradient_steps=8).label == "latent_env (UTD 1)"
+    assert TrainConfig(variant="latent", target_entropy=-2).label == "latent (target entropy -2)"
+    assert TrainConfig(n_steps=3, gradient_steps=2, n_envs=2).label == "latent_env (UTD 1, 3-step returns)"
+    assert TrainConfig(variant="state", gradient_steps=1, n_envs=2).label == "state"  # the default ratio, 0.5
+
+
+def test_precision_reward_names_its_arm_and_reaches_the_task():
+    config = TrainConfig(task=TaskOptions(precision_reward=1.0))
+    assert config.label == "latent_env (precision reward 1)"
+    assert config.task.task_config().reward_weights.precision == 1.0
+    assert TrainConfig().task.task_config().reward_weights.precision == 0.0
+    with pytest.raises(ValueError, match=r"task.precision_reward must lie in \[0, 10\]"):
+        TaskOptions(precision_reward=-1.0)
+
 def test_scaled_context_multiplies_only_the_e_block():
     from adaptgrasp.learning.context import ScaledContext
 

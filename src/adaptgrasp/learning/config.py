@@ -17,6 +17,8 @@ benchmarks/results/learning_escale_3seeds_100k.json)."""
 DEFAULT_GAMMA = 0.9
 """TrainConfig.gamma's default (0.8 before 2026-12-15, with the undiscounted fill: runs saved without a
 fill_discount read as that); runs with another discount are their own arm in reports."""
+DEFAULT_UTD = 0.5
+"""SAC updates per environment step (gradient_steps / n_envs) of the defaults: 4 updates per 8 environment steps."""
 VARIANT_ORDER = ("latent_env", "latent", "visual", "state")
 """The order of variants in reports: latent_env first, so paired differences read "latent_env - latent"."""
 
@@ -56,6 +58,9 @@ class TaskOptions:
     """`RewardWeights.fill_discount` of the success fill. None: train.gamma (resolved by TrainConfig), which pays
     what holding the object on is worth to the learner; 1 pays every remaining step in full, a premium for rushing
     the lift under gamma < 1 (the reward of runs saved before this option)."""
+    precision_reward: float = 0.0
+    """`RewardWeights.precision`: weight of the sharp reach term 1 - tanh(50 |p|) that pays a centred grasp
+    (off-centre grasps slip 3-4x as often; benchmarks/results/grasp_features_latent_env_seed0_100k.json). 0: off."""
 
     def __post_init__(self):
         if self.setpoint_error and not self.proprioception:
@@ -64,6 +69,8 @@ class TaskOptions:
         if self.fill_discount is not None and not (
                 isinstance(self.fill_discount, (int, float)) and 0 < self.fill_discount <= 1):
             raise ValueError(f"task.fill_discount must lie in (0, 1], got {self.fill_discount!r}")
+        if not (isinstance(self.precision_reward, (int, float)) and 0 <= self.precision_reward <= 10):
+            raise ValueError(f"task.precision_reward must lie in [0, 10], got {self.precision_reward!r}")
 
     def task_config(self):
         from adaptgrasp.sim.task import RewardWeights, TaskConfig
@@ -72,7 +79,8 @@ class TaskOptions:
                           gripper_ids=self.gripper_ids, horizon=self.horizon, object_region=self.object_region,
                           tcp_start_xy=self.tcp_start_xy, lift_height=self.lift_height,
                           proprioception=self.proprioception, setpoint_error=self.setpoint_error,
-                          reward_weights=RewardWeights(fill_discount=float(self.fill_discount or 1.0)))
+                          reward_weights=RewardWeights(fill_discount=float(self.fill_discount or 1.0),
+                                                       precision=float(self.precision_reward)))
 
 
 @dataclass(frozen=True)
@@ -202,8 +210,9 @@ class TrainConfig:
 
     @property
     def label(self) -> str:
-        """The arm this run belongs to in reports: the variant, plus the options that change its inputs, its reward
-        or its discount when they are not the defaults (e.g. 'latent_env (e_scale 1)'), so such runs are never
+        """The arm this run belongs to in reports: the variant, plus the options that change its inputs, its reward,
+        its discount or how SAC learns (update-to-data ratio, entropy target, n-step returns) when they are not the
+        defaults (e.g. 'latent_env (e_scale 1)'), so such runs are never
         averaged with the variant's default runs."""
         default_scale = E_SCALE if self.variant == "latent_env" else 1.0
         fill = self.task.fill_discount
@@ -216,7 +225,11 @@ class TrainConfig:
             (["stale e"] if self.e_observed == "stale" else []) + \
             ([f"image shift {self.image_shift}"] if self.image_shift else []) + \
             ([] if self.task.setpoint_error else ["no setpoint_error"]) + \
-            ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + fill_option
+            ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + fill_option + \
+            ([f"UTD {utd:g}"] if (utd := self.gradient_steps / self.n_envs) != DEFAULT_UTD else []) + \
+            ([f"target entropy {self.target_entropy:g}"] if self.target_entropy != -1.0 else []) + \
+            ([f"{self.n_steps}-step returns"] if self.n_steps != 1 else []) + \
+            ([f"precision reward {self.task.precision_reward:g}"] if self.task.precision_reward else [])
         return self.variant + (f" ({', '.join(options)})" if options else "")
 
     def to_dict(self) -> dict:
