@@ -60,7 +60,7 @@ class TaskOptions:
     the lift under gamma < 1 (the reward of runs saved before this option)."""
     precision_reward: float = 0.0
     """`RewardWeights.precision`: weight of the sharp reach term 1 - tanh(50 |p|) that pays a centred grasp
-    (off-centre grasps slip 3-4x as often; benchmarks/results/grasp_features_latent_env_seed0_100k.json). 0: off."""
+    (off-centre grasps slip 4-6x as often; benchmarks/results/grasp_features_latent_env_seed0_100k.json). 0: off."""
 
     def __post_init__(self):
         if self.setpoint_error and not self.proprioception:
