@@ -136,15 +136,8 @@ def test_grasp_features_slip_rate_per_tercile():
     assert "grasp_dz" not in result  # no episode has it
 
 
-def test_grasp_features_records_the_oracles_grasp_and_pairs_episodes(tmp_path):
-    from adaptgrasp.learning.config import TaskOptions, TrainConfig
-    from adaptgrasp.learning.train import train
-
-    run = tmp_path / "run"
-    train(run, TrainConfig(variant="state", total_steps=200, n_envs=2, gradient_steps=1, learning_starts=100,
-                           batch_size=32, buffer_size=1_000, net_arch=(16, 16), eval_every=200, eval_episodes=1,
-                           checkpoint_every=200, demo_episodes=0, task=TaskOptions(randomize_physics=False)),
-          progress=False)
+def test_grasp_features_records_the_oracles_grasp_and_pairs_episodes(tmp_path, tiny_state_run):
+    run = tiny_state_run(tmp_path / "run", 200)
     result = json.loads(_script("grasp_features.py", run, "--episodes", 3).stdout)
     assert result["episodes"] == 3 and result["policy_actions"] == "deterministic"
     for mode in ("fixed", "adaptive"):

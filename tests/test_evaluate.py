@@ -137,20 +137,9 @@ def test_claimed_context_replaces_only_the_claimed_entries():
         EvalSpec(e_mode="zero", e_claim=("mu_obj=1.0",))
 
 
-def _tiny_state_run(run, total_steps):
-    """A few hundred steps of the state variant, checkpointed every 200."""
-    from adaptgrasp.learning.config import TaskOptions, TrainConfig
-    from adaptgrasp.learning.train import train
-
-    train(run, TrainConfig(variant="state", total_steps=total_steps, n_envs=2, gradient_steps=1, learning_starts=100,
-                           batch_size=32, buffer_size=1_000, net_arch=(16, 16), eval_every=200, eval_episodes=1,
-                           checkpoint_every=200, demo_episodes=0, task=TaskOptions(randomize_physics=False)),
-          progress=False)
-
-
-def test_evaluate_run_writes_records_and_never_overwrites(tmp_path):
+def test_evaluate_run_writes_records_and_never_overwrites(tmp_path, tiny_state_run):
     run = tmp_path / "run"
-    _tiny_state_run(run, 200)
+    tiny_state_run(run, 200)
     out = tmp_path / "eval"
     summary = evaluate_run(run, out, EvalSpec(episodes=2, grippers="held_out", objects="held_out_families"),
                            progress=False)
@@ -165,9 +154,9 @@ def test_evaluate_run_writes_records_and_never_overwrites(tmp_path):
         evaluate_run(tmp_path, tmp_path / "other", EvalSpec(episodes=1), progress=False)
 
 
-def test_evaluate_run_at_a_chosen_policy_step(tmp_path):
+def test_evaluate_run_at_a_chosen_policy_step(tmp_path, tiny_state_run):
     run = tmp_path / "run"
-    _tiny_state_run(run, 400)
+    tiny_state_run(run, 400)
     pinned = evaluate_run(run, tmp_path / "at200", EvalSpec(episodes=1), progress=False, step=200)
     newest = evaluate_run(run, tmp_path / "newest", EvalSpec(episodes=1), progress=False)
     assert (pinned["policy_step"], pinned["pinned_step"]) == (200, 200)
