@@ -9,10 +9,11 @@ from adaptgrasp.learning.train import load_policy
 from adaptgrasp.learning.variants import make_variant_env
 
 
-def load_run(run: str):
-    """(config, policy, env) of a run folder; one torch thread, as the policy acts on one observation at a time."""
+def load_run(run: str, step: int | None = None):
+    """(config, policy, env) of a run folder (the policy kept at `step`, default the newest); one torch thread, as the
+    policy acts on one observation at a time."""
     torch.set_num_threads(1)
     with open(f"{run}/config.json") as f:
         config = TrainConfig.from_dict(json.load(f))
     env = make_variant_env(config.variant, config.task.task_config(), config.grammar, encoder=config.encoder_artifact)
-    return config, load_policy(run), env
+    return config, load_policy(run, step=step), env

@@ -31,7 +31,6 @@ import numpy as np
 from _run import load_run
 from tqdm import tqdm
 
-from adaptgrasp.learning.train import load_policy
 from adaptgrasp.sim.bench import machine
 from adaptgrasp.sim.scripted import ScriptedController, ScriptedSettings, grip_ratio
 
@@ -110,9 +109,7 @@ def main() -> None:
         parser.error("--episodes must be >= 1")
     if any(not abs(d) <= 0.05 for d in args.aim_offsets):
         parser.error("--aim-offsets must lie in [-0.05, 0.05] m")
-    config, policy, env = load_run(args.run)
-    if args.step is not None:
-        policy = load_policy(args.run, step=args.step)
+    config, policy, env = load_run(args.run, step=args.step)
     oracles = {mode: ScriptedController(mode) for mode in ("fixed", "adaptive")}
     oracles |= {f"fixed, aim {1000 * d:g} mm off": ScriptedController("fixed", ScriptedSettings(aim_offset=d))
                 for d in args.aim_offsets}
