@@ -77,6 +77,16 @@ def test_precision_reward_names_its_arm_and_reaches_the_task():
     with pytest.raises(ValueError, match=r"task.precision_reward must lie in \[0, 10\]"):
         TaskOptions(precision_reward=-1.0)
 
+
+def test_grasp_precision_reward_names_its_arm_and_reaches_the_task():
+    config = TrainConfig(task=TaskOptions(grasp_precision_reward=2.0))
+    assert config.label == "latent_env (grasp precision reward 2)"
+    weights = config.task.task_config().reward_weights
+    assert (weights.grasp_precision, weights.precision) == (2.0, 0.0)
+    assert TrainConfig().task.task_config().reward_weights.grasp_precision == 0.0
+    with pytest.raises(ValueError, match=r"task.grasp_precision_reward must lie in \[0, 10\]"):
+        TaskOptions(grasp_precision_reward=11.0)
+
 def test_scaled_context_multiplies_only_the_e_block():
     from adaptgrasp.learning.context import ScaledContext
 

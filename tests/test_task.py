@@ -29,7 +29,7 @@ ENV_ID = "adaptgrasp/GraspLift-v0"
 INFO_KEYS = {"success", "is_success", "is_grasped", "lift_height", "failure", "physics", "e", "e_saturated",
              "object_id", "gripper_id"}
 RESET_KEYS = INFO_KEYS | {"q0", "gripper_params"}
-TERM_NAMES = {"reach", "precision", "grasp", "lift", "success"}
+TERM_NAMES = {"reach", "precision", "grasp_precision", "grasp", "lift", "success"}
 
 
 @pytest.fixture
@@ -301,6 +301,7 @@ def test_step_info_and_reward_terms(make_env):
         assert terms["reach"] == pytest.approx(1 - math.tanh(10 * np.linalg.norm(obs["p"])), abs=1e-6)
         assert terms["precision"] == pytest.approx(1 - math.tanh(50 * np.linalg.norm(obs["p"])), abs=1e-6)
         assert terms["grasp"] == float(info["is_grasped"])
+        assert terms["grasp_precision"] == pytest.approx(terms["grasp"] * terms["precision"])
         assert terms["lift"] == pytest.approx(terms["grasp"] * min(max(info["lift_height"] / 0.08, 0.0), 1.0))
         assert terms["success"] == float(info["success"])
     assert any(s[4]["is_grasped"] for s in steps)
@@ -312,17 +313,18 @@ def test_step_info_and_reward_terms(make_env):
 
 @pytest.mark.parametrize("fill_horizon, fill_discount", [(True, 1.0), (False, 1.0), (True, 0.8)])
 def test_dense_reward_is_the_weighted_sum(make_env, fill_horizon, fill_discount):
-    weights = RewardWeights(reach=0.5, precision=0.25, grasp=1.5, lift=3.0, success=7.0, fill_horizon=fill_horizon,
-                            fill_discount=fill_discount)
+    weights = RewardWeights(reach=0.5, precision=0.25, grasp_precision=0.75, grasp=1.5, lift=3.0, success=7.0,
+                            fill_horizon=fill_horizon, fill_discount=fill_discount)
     env = make_env(snapshot=False, randomize_physics=False, reward_weights=weights)
     _, steps = rollout(env, oracle_policy(ScriptedController("fixed")), seed=1)
     assert steps[-1][4]["success"] and len(steps) < env.config.horizon
     for t, (_, reward, *_, info) in enumerate(steps, start=1):
         terms = info["reward_terms"]
-        expected = (0.5 * terms["reach"] + 0.25 * terms["precision"] + 1.5 * terms["grasp"] + 3.0 * terms["lift"]
-                    + 7.0 * terms["success"])
+        expected = (0.5 * terms["reach"] + 0.25 * terms["precision"] + 0.75 * terms["grasp_precision"]
+                    + 1.5 * terms["grasp"] + 3.0 * terms["lift"] + 7.0 * terms["success"])
         if terms["success"] and fill_horizon:
-            expected += (0.5 + 0.25 + 1.5 + 3.0) * sum(fill_discount ** k for k in range(1, env.config.horizon - t + 1))
+            remaining = env.config.horizon - t
+            expected += (0.5 + 0.25 + 0.75 + 1.5 + 3.0) * sum(fill_discount ** k for k in range(1, remaining + 1))
         assert reward == pytest.approx(expected, rel=1e-9, abs=1e-12)
 
 

@@ -61,6 +61,10 @@ class TaskOptions:
     precision_reward: float = 0.0
     """`RewardWeights.precision`: weight of the sharp reach term 1 - tanh(50 |p|) that pays a centred grasp
     (off-centre grasps slip 4-6x as often; benchmarks/results/grasp_features_latent_env_seed0_100k.json). 0: off."""
+    grasp_precision_reward: float = 0.0
+    """`RewardWeights.grasp_precision`: the same sharp term paid only while the object is held, so a centred grasp
+    earns more than an off-centre one but hovering at the centre earns nothing extra (it did with precision_reward,
+    whose policies stalled beside the object). 0: off."""
 
     def __post_init__(self):
         if self.setpoint_error and not self.proprioception:
@@ -69,8 +73,10 @@ class TaskOptions:
         if self.fill_discount is not None and not (
                 isinstance(self.fill_discount, (int, float)) and 0 < self.fill_discount <= 1):
             raise ValueError(f"task.fill_discount must lie in (0, 1], got {self.fill_discount!r}")
-        if not (isinstance(self.precision_reward, (int, float)) and 0 <= self.precision_reward <= 10):
-            raise ValueError(f"task.precision_reward must lie in [0, 10], got {self.precision_reward!r}")
+        for name in ("precision_reward", "grasp_precision_reward"):
+            weight = getattr(self, name)
+            if not (isinstance(weight, (int, float)) and 0 <= weight <= 10):
+                raise ValueError(f"task.{name} must lie in [0, 10], got {weight!r}")
 
     def task_config(self):
         from adaptgrasp.sim.task import RewardWeights, TaskConfig
@@ -80,7 +86,8 @@ class TaskOptions:
                           tcp_start_xy=self.tcp_start_xy, lift_height=self.lift_height,
                           proprioception=self.proprioception, setpoint_error=self.setpoint_error,
                           reward_weights=RewardWeights(fill_discount=float(self.fill_discount or 1.0),
-                                                       precision=float(self.precision_reward)))
+                                                       precision=float(self.precision_reward),
+                                                       grasp_precision=float(self.grasp_precision_reward)))
 
 
 @dataclass(frozen=True)
@@ -229,7 +236,8 @@ class TrainConfig:
             ([f"UTD {utd:g}"] if (utd := self.gradient_steps / self.n_envs) != DEFAULT_UTD else []) + \
             ([f"target entropy {self.target_entropy:g}"] if self.target_entropy != -1.0 else []) + \
             ([f"{self.n_steps}-step returns"] if self.n_steps != 1 else []) + \
-            ([f"precision reward {self.task.precision_reward:g}"] if self.task.precision_reward else [])
+            ([f"precision reward {self.task.precision_reward:g}"] if self.task.precision_reward else []) + \
+            ([f"grasp precision reward {w:g}"] if (w := self.task.grasp_precision_reward) else [])
         return self.variant + (f" ({', '.join(options)})" if options else "")
 
     def to_dict(self) -> dict:

@@ -41,7 +41,8 @@ Action (Box [-1, 1]^4, or ^5 with action_mode="pos_yaw")
 
 Reward
     dense: sum of `RewardWeights` x terms, each raw term in `info["reward_terms"]`: reach = 1 - tanh(10 |p|),
-    precision = 1 - tanh(50 |p|) (weight 0 by default), grasp = held, lift = held x min(lift / lift_height, 1),
+    precision = 1 - tanh(50 |p|) (weight 0 by default), grasp_precision = held x (1 - tanh(50 |p|)) (weight 0 by
+    default), grasp = held, lift = held x min(lift / lift_height, 1),
     success = 1 on the success step (plus, with `RewardWeights.fill_horizon`, the per-step maximum for each remaining
     step, weighted by `fill_discount`^k).
     sparse: the success term.
@@ -95,6 +96,10 @@ class RewardWeights:
     precision: float = 0.0
     """1 - tanh(50 |p|): pays the last centimetre, a grasp centred on the object (half value at 11 mm; reach's
     tanh(10 |p|) costs only 0.04 per step at 4 mm off centre). 0 (the default): off."""
+    grasp_precision: float = 0.0
+    """held x (1 - tanh(50 |p|)): the same sharp term paid only while both pads hold the object, so it pays a centred
+    grasp (and an object that stays put in the jaws during the lift) but never hovering beside the object, which
+    `precision` pays too. 0 (the default): off."""
     grasp: float = 1.0
     """1 while both pads hold the object."""
     lift: float = 2.0
@@ -102,8 +107,8 @@ class RewardWeights:
     success: float = 10.0
     """Bonus on the step the episode succeeds."""
     fill_horizon: bool = True
-    """On success also pay the per-step maximum (reach + precision + grasp + lift) for every remaining step, so ending
-    early never earns less than holding the object up until the horizon would."""
+    """On success also pay the per-step maximum (reach + precision + grasp_precision + grasp + lift) for every
+    remaining step, so ending early never earns less than holding the object up until the horizon would."""
     fill_discount: float = 1.0
     """Weight d^k on the k-th remaining step of the fill (k = 1, 2, ...). 1: every remaining step at full value,
     which under a learner's discount gamma < 1 makes succeeding worth far more than holding on (140 against 16 at
@@ -237,7 +242,7 @@ class TaskConfig:
             raise ValueError(f"clutter must be an integer in [0, 6], got {self.clutter!r}")
         if not 1.0 <= self.camera.fovy <= 160.0:
             raise ValueError(f"camera.fovy must lie in [1, 160] degrees, got {self.camera.fovy}")
-        for name in ("reach", "precision", "grasp", "lift", "success"):
+        for name in ("reach", "precision", "grasp_precision", "grasp", "lift", "success"):
             if not math.isfinite(getattr(self.reward_weights, name)):
                 raise ValueError(f"reward_weights.{name} must be finite")
         discount = self.reward_weights.fill_discount
@@ -520,10 +525,11 @@ class GraspLiftEnv(gym.Env):
         terms = self._reward_terms(state)
         if cfg.reward_mode == "dense":
             w = cfg.reward_weights
-            reward = (w.reach * terms["reach"] + w.precision * terms["precision"] + w.grasp * terms["grasp"]
+            reward = (w.reach * terms["reach"] + w.precision * terms["precision"]
+                      + w.grasp_precision * terms["grasp_precision"] + w.grasp * terms["grasp"]
                       + w.lift * terms["lift"] + w.success * terms["success"])
             if terms["success"] and w.fill_horizon:
-                per_step_max = w.reach + w.precision + w.grasp + w.lift
+                per_step_max = w.reach + w.precision + w.grasp_precision + w.grasp + w.lift
                 reward += per_step_max * _fill_steps(cfg.horizon - self._steps, w.fill_discount)
         else:
             reward = terms["success"]
@@ -602,9 +608,11 @@ class GraspLiftEnv(gym.Env):
     def _reward_terms(self, state: dict) -> dict[str, float]:
         distance = math.sqrt(float(state["p"] @ state["p"]))
         held = float(state["grasped"])
+        precision = 1.0 - math.tanh(50.0 * distance)
         return {
             "reach": 1.0 - math.tanh(10.0 * distance),
-            "precision": 1.0 - math.tanh(50.0 * distance),
+            "precision": precision,
+            "grasp_precision": held * precision,
             "grasp": held,
             "lift": held * min(max(state["lift"] / self.config.lift_height, 0.0), 1.0),
             "success": float(state["success"]),
