@@ -87,6 +87,7 @@ def test_grasp_precision_reward_names_its_arm_and_reaches_the_task():
     with pytest.raises(ValueError, match=r"task.grasp_precision_reward must lie in \[0, 10\]"):
         TaskOptions(grasp_precision_reward=11.0)
 
+
 def test_scaled_context_multiplies_only_the_e_block():
     from adaptgrasp.learning.context import ScaledContext
 
