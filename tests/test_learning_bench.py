@@ -30,6 +30,7 @@ def test_bench_sac_command_writes_its_json(tmp_path, capsys):
     from adaptgrasp.cli import main
 
     out = tmp_path / "sac.json"
-    assert main(["bench", "sac", "--repeats", "1", "--json", "--out", str(out)]) == 0
+    assert main(["bench", "sac", "--repeats", "1", "--updates", "2", "--json", "--out", str(out)]) == 0
     saved = json.loads(out.read_text())
     assert saved["command"].startswith("adaptgrasp bench sac") and len(saved["ms_per_update"]) == 3
+    assert saved["updates_per_repeat"] == 2  # the option reaches the benchmark

@@ -97,6 +97,8 @@ class BenchEnv:
     """Random-action steps per repeat."""
     resets: int = 200
     repeats: int = 3
+    updates: int = 80
+    """SAC updates per repeat and setting (`bench sac`; the visual settings run updates // 8)."""
     seed: int = 0
     json: bool = False
     out: str | None = None
@@ -375,7 +377,7 @@ def _bench(cmd: Bench) -> int:
     elif cmd.what == "sac":
         from adaptgrasp.learning import bench as learning_bench
 
-        result = learning_bench.sac_updates(repeats=what.repeats, seed=what.seed)
+        result = learning_bench.sac_updates(repeats=what.repeats, updates=what.updates, seed=what.seed)
     else:
         result = bench.run(what.steps, what.resets, what.repeats, what.seed, progress=not what.json)
     result["command"] = _COMMAND_LINE
