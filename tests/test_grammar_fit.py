@@ -1,13 +1,14 @@
 """`grammar fit` end to end on a tiny configuration: artifacts, metrics, figures, resume, no silent overwrite."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
 
 from adaptgrasp.grammar.dataset import DatasetConfig
 from adaptgrasp.grammar.encoder import GrammarEncoder
-from adaptgrasp.grammar.train import FitConfig, fit
+from adaptgrasp.grammar.train import FitConfig, exposed_faces, fit
 from adaptgrasp.grammar.voxels import VoxelGrid
 from adaptgrasp.sim.task import GraspLiftEnv
 
@@ -55,8 +56,9 @@ def test_rerun_resumes_without_retraining(fitted):
     assert again["wall_s_this_run"] < metrics["wall_s_this_run"]
 
 
-def test_an_interrupted_stage_resumes_from_its_checkpoint(tmp_path):
-    first = fit(tmp_path / "a", TINY, progress=False)
+def test_an_interrupted_stage_resumes_from_its_checkpoint(fitted, tmp_path):
+    out, first = fitted
+    shutil.copytree(out, tmp_path / "a")  # a copy: the other tests keep the finished fit
     (tmp_path / "a" / "checkpoints" / "target_perceived_16.done.pt").unlink()  # as if stopped mid-stage
     (tmp_path / "a" / "metrics.json").unlink()
     resumed = fit(tmp_path / "a", TINY, progress=False)
@@ -86,3 +88,22 @@ def test_bench_grammar_reports_the_issue_figures(fitted, capsys):
     assert result["e_rmse"]["latent_env"] == metrics["fusion"]["latent_env"]["e_rmse"]
     assert result["held_out_grippers"]["latent"] == metrics["fusion"]["latent"]["held_out_grippers"]
     assert result["encode_ms_median"] > 0 and result["command"].startswith("adaptgrasp bench grammar")
+
+
+def test_exposed_faces_are_the_surface_of_the_occupied_voxels():
+    grid = np.zeros((3, 3, 3), bool)
+    grid[1, 1, 1] = True
+    corners, normals = exposed_faces(grid)
+    assert corners.shape == (6, 4, 3)
+    assert sorted(map(tuple, normals)) == sorted(map(tuple, np.vstack([np.eye(3), -np.eye(3)])))
+    np.testing.assert_allclose(corners.mean(axis=1) - 1.5, 0.5 * normals)  # each on the side its normal points to
+    grid[1, 1, 2] = True  # a neighbour hides the shared face on both voxels
+    assert len(exposed_faces(grid)[0]) == 10
+    block = np.ones((2, 3, 4), bool)
+    corners, normals = exposed_faces(block)
+    assert len(corners) == 2 * (2 * 3 + 3 * 4 + 2 * 4)  # only the block's outer surface
+    centres = corners.mean(axis=1)
+    assert np.all(np.isclose(centres, 0) | np.isclose(centres, block.shape), where=normals != 0)
+    assert exposed_faces(np.zeros((4, 4, 4)))[0].shape == (0, 4, 3)
+    with pytest.raises(ValueError, match="3-D"):
+        exposed_faces(np.ones((4, 4)))

@@ -380,7 +380,7 @@ def _figures(out: Path, targets: dict, held: dict, held_sides, config: FitConfig
             panels.append((f"{d}-D", model.occupancy(logits)[0, 0].numpy()))
         for col, (title, grid) in enumerate(panels):
             ax = fig.add_subplot(len(picks), len(panels), row * len(panels) + col + 1, projection="3d")
-            ax.voxels(_for_plot(grid), facecolors="#d9603b", edgecolor="none")
+            _draw_voxels(ax, grid)
             ax.set_axis_off()
             ax.set_title(f"{title}\n{held['object_id'][i]}" if col == 0 else title, fontsize=7)
     fig.tight_layout()
@@ -388,14 +388,46 @@ def _figures(out: Path, targets: dict, held: dict, held_sides, config: FitConfig
     plt.close(fig)
 
 
-def _for_plot(grid: np.ndarray, max_voxels: int = 4000) -> np.ndarray:
-    """Max-pool crowded grids by 2 until they hold <= max_voxels: matplotlib's voxels() takes minutes on a mostly
-    full 32^3 grid (an undertrained decoder's output)."""
+def exposed_faces(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The faces of occupied voxels that border empty space (or the grid's edge): corners (F, 4, 3) in voxel units
+    and outward normals (F, 3). What matplotlib's `voxels()` draws, without its one collection per voxel."""
     grid = np.asarray(grid, bool)
-    while grid.sum() > max_voxels and grid.shape[0] % 2 == 0 and grid.shape[0] > 8:
-        r = grid.shape[0] // 2
-        grid = grid.reshape(r, 2, r, 2, r, 2).any(axis=(1, 3, 5))
-    return grid
+    if grid.ndim != 3:
+        raise ValueError(f"grid must be 3-D, got shape {grid.shape}")
+    padded = np.pad(grid, 1)
+    square = np.array([[0, 0], [1, 0], [1, 1], [0, 1]])
+    corners, normals = [], []
+    for axis in range(3):
+        others = [a for a in range(3) if a != axis]
+        for side in (-1, 1):
+            neighbour = np.roll(padded, -side, axis=axis)[1:-1, 1:-1, 1:-1]  # the voxel at index + side
+            cells = np.argwhere(grid & ~neighbour)
+            offsets = np.zeros((4, 3))
+            offsets[:, axis] = side > 0
+            offsets[:, others] = square
+            corners.append(cells[:, None, :] + offsets[None])
+            normal = np.zeros(3)
+            normal[axis] = side
+            normals.append(np.repeat(normal[None], len(cells), axis=0))
+    return np.concatenate(corners), np.concatenate(normals)
+
+
+def _draw_voxels(ax, grid: np.ndarray, color=(0.85, 0.38, 0.23)) -> None:
+    """Occupied voxels as one shaded polygon collection (matplotlib's voxels() builds one collection per voxel:
+    ~70 s for the 12 panels of an undertrained 32^3 fit; this: well under a second)."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    corners, normals = exposed_faces(grid)
+    light = np.array([-0.4, -0.6, 0.7]) / np.linalg.norm([-0.4, -0.6, 0.7])
+    shade = 0.45 + 0.55 * np.clip(normals @ light, 0.0, 1.0)
+    if len(corners):
+        ax.add_collection3d(Poly3DCollection(corners, facecolors=shade[:, None] * np.asarray(color),
+                                             edgecolors="none"))
+    n = np.asarray(grid).shape
+    ax.set_xlim(0, n[0])
+    ax.set_ylim(0, n[1])
+    ax.set_zlim(0, n[2])
+    ax.set_box_aspect(n)
 
 
 def _infonce_figure(out: Path, traces: dict, fusion_metrics: dict, config: FitConfig) -> None:
