@@ -94,3 +94,17 @@ def test_max_steps_cuts_every_run_at_an_equal_budget(tmp_path):
     assert cut["runs"][0]["R_final"] == 0.0  # the last 100 episodes before the cut
     with pytest.raises(ValueError, match="max_steps"):
         report([a], tmp_path / "bad", max_steps=10)
+
+
+def test_seed_bands_cover_only_the_steps_every_seed_logged():
+    import numpy as np
+
+    from adaptgrasp.evaluation.report import _band
+
+    ones, twos = (np.array([0.0, 1000, 2000]), np.ones(3)), (np.array([1000.0, 2000, 3000]), np.full(3, 3.0))
+    grid, mean, std = _band([ones, twos])
+    assert grid[0] == 1000 and grid[-1] == 2000 and np.allclose(mean, 2.0) and np.allclose(std, 1.0)
+    grid, mean, _ = _band([(np.array([1000.0]), np.array([0.5]))])  # a short run's one point still gets drawn
+    assert list(grid) == [1000.0] and list(mean) == [0.5]
+    assert _band([(np.array([0.0, 500]), np.ones(2)), (np.array([1000.0, 2000]), np.ones(2))]) is None  # disjoint
+    assert _band([(np.zeros(0), np.zeros(0))]) is None

@@ -1,6 +1,7 @@
 """`adaptgrasp reproduce --preset smoke`: every stage end to end, then a rerun that finds everything done."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -28,6 +29,7 @@ def test_reproduce_smoke_end_to_end(tmp_path, capsys):
     summary = json.loads((report / "summary.json").read_text())
     assert set(summary["variants"]) == {"latent_env", "latent", "visual", "state"}
     assert all(r["steps"] == 1200 for r in summary["runs"])
+    assert summary["log_every_steps"] == 100  # the smoke preset's short runs still draw curves, not single points
     assert "Latent+Env" in capsys.readouterr().out
 
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("model.zip")}
@@ -45,3 +47,13 @@ def test_parallel_training_reports_a_failed_run_with_its_log(tmp_path):
     with pytest.raises(RuntimeError, match="latent_seed0.log"):
         _train_parallel([(tmp_path / "runs" / "latent_seed0", broken)], parallel=2, progress=False)
     assert "grammar fit" in (tmp_path / "runs" / "latent_seed0.log").read_text()  # the child's error is kept
+
+
+def test_visual_runs_are_launched_first():
+    from adaptgrasp.learning.config import TrainConfig
+    from adaptgrasp.reproduce import launch_order
+
+    jobs = [(Path(f"{v}_{s}"), TrainConfig(variant=v, seed=s))
+            for v, s in (("latent_env", 0), ("latent", 0), ("visual", 0), ("state", 0), ("visual", 1))]
+    assert [str(run) for run, _ in launch_order(jobs)] == ["visual_0", "visual_1", "latent_env_0", "latent_0",
+                                                           "state_0"]

@@ -30,18 +30,21 @@ class Preset:
     grammar: dict | None
     """FitConfig overrides (None: the default fit)."""
     description: str
+    log_every: int = 1000
+    """The report's logging interval in steps (the paper's tables and figures: 1000)."""
 
 
 PRESETS = {
     "smoke": Preset(
         variants=("latent_env", "latent", "visual", "state"), seeds=(0,),
         steps={v: 1_200 for v in VARIANTS},
-        train={"n_envs": 2, "gradient_steps": 1, "learning_starts": 400, "demo_episodes": 2, "batch_size": 64,
+        train={"n_envs": 2, "gradient_steps": 1, "learning_starts": 800, "demo_episodes": 2, "batch_size": 64,
                "buffer_size": 5_000, "eval_every": 600, "eval_episodes": 2, "checkpoint_every": 600,
                "net_arch": (64, 64)},
         grammar={"data": {"episodes": 40, "held_out_episodes": 12}, "target_latents": (8, 32), "target_steps": 15,
                  "gripper_steps": 10, "fusion_steps": 40, "n_train_grippers": 8, "width": 4, "checkpoint_every": 10},
         description="every stage in a few minutes, for CI and first contact (numbers mean nothing)",
+        log_every=100,  # 12 points per curve over 1,200 steps, where 1000 would leave one and an empty figure
     ),
     "default": Preset(
         variants=("latent_env", "latent"), seeds=(0, 1, 2),
@@ -132,6 +135,12 @@ def _steps_done(run: Path) -> int:
     return 0
 
 
+def launch_order(jobs: list[tuple[Path, TrainConfig]]) -> list[tuple[Path, TrainConfig]]:
+    """Visual runs first, the rest in their given order: the CNN's updates make a visual run the longest by far
+    (~11x a latent one's per step), so starting it first lets the other runs fill the free slots beside it."""
+    return sorted(jobs, key=lambda job: job[1].variant != "visual")
+
+
 def _train_parallel(jobs: list[tuple[Path, TrainConfig]], parallel: int, progress: bool) -> None:
     """Train `parallel` runs at a time, each a spawned process, the cores shared out as torch threads (on 2 cores,
     two 1-thread learners side by side: 50-52 steps/s each, ~1.4x the 72 of one 2-thread learner alone)."""
@@ -143,7 +152,7 @@ def _train_parallel(jobs: list[tuple[Path, TrainConfig]], parallel: int, progres
 
     context = mp.get_context("spawn")
     threads = max(1, (os.cpu_count() or 2) // parallel)  # the cores shared out among the runs
-    pending, running = list(jobs), []
+    pending, running = launch_order(jobs), []
     bar = tqdm(total=sum(c.total_steps for _, c in jobs), disable=not progress, desc="training", unit="step")
     done_steps = 0
     try:
@@ -199,5 +208,5 @@ def reproduce(preset: str = "default", out=None, variants=None, seeds=None, prog
     else:
         _train_parallel(todo, parallel, progress)
     report_dir = root / "report"
-    report([r for r, _ in work["runs"]], report_dir)
+    report([r for r, _ in work["runs"]], report_dir, log_every=PRESETS[preset].log_every)
     return {"report": str(report_dir), "summary_md": (report_dir / "summary.md").read_text()}

@@ -191,12 +191,15 @@ def report(run_dirs, out_dir, window: int = 100, log_every: int = 1000, max_step
 
 
 def _band(traces: list[tuple[np.ndarray, np.ndarray]]):
-    """Mean and std across seeds on a common step grid (each trace interpolated, only where all cover it)."""
-    traces = [(s, v) for s, v in traces if len(s) > 1]
+    """Mean and std across seeds on a common step grid (each trace interpolated, only where all cover it; one point
+    when the traces share only one step)."""
+    traces = [(s, v) for s, v in traces if len(s)]
     if not traces:
         return None
-    top = min(s[-1] for s, _ in traces)
-    grid = np.linspace(max(s[0] for s, _ in traces), top, 200)
+    bottom, top = max(s[0] for s, _ in traces), min(s[-1] for s, _ in traces)
+    if top < bottom:
+        return None
+    grid = np.linspace(bottom, top, 200 if top > bottom else 1)
     values = np.stack([np.interp(grid, s, smooth(v)) for s, v in traces])
     return grid, values.mean(0), values.std(0)
 
@@ -218,7 +221,7 @@ def _figure(per_variant: dict, variants: list[str], out: Path) -> None:
             band = _band([r["traces"][key] for r in runs])
             if band is not None:
                 grid, mean, std = band
-                ax.plot(grid / 1e3, mean, color=f"C{col}", lw=1.5)
+                ax.plot(grid / 1e3, mean, color=f"C{col}", lw=1.5, marker="o" if len(grid) == 1 else None)
                 if len(runs) > 1:
                     ax.fill_between(grid / 1e3, mean - std, mean + std, color=f"C{col}", alpha=0.25, lw=0)
             if key == "success":
