@@ -465,18 +465,20 @@ def test_oracle_episodes_seed_the_replay_buffer(tmp_path):
 
 def test_sac_learns_the_easy_state_task(tmp_path):
     """The learning check that fits CI: nominal physics, one box, one gripper, object right under the gripper.
-    After 12k steps SAC's deterministic policy must earn at least 3x the return of a random policy on the same
+    After 6k steps SAC's deterministic policy must earn at least 3x the return of a random policy on the same
     evaluation seeds (it learns to reach and close; lifting to success takes longer: see the learning issue's notes).
-    Plain SAC, no oracle episodes: with the default 200 of them this 12k-step budget measured a return of 12.7, short
-    of the bar (they pay off on the randomized task, over longer runs)."""
+    Plain SAC, no oracle episodes (with the default 200 of them a 12k-step budget measured a return of 12.7, short of
+    the bar: they pay off on the randomized task, over longer runs), and a learning rate of 1e-3 to halve the budget:
+    at 6k steps it measured returns of 37.1 / 33.8 / 27.5 on seeds 0 / 1 / 2 against a bar of 16.0 (chance 5.3),
+    where 3e-4 measured 22.0 on seed 0 (and 38.7 at 12k, in 2.3x the time)."""
     from adaptgrasp.learning.train import evaluate
     from adaptgrasp.learning.variants import make_variant_env
 
     task = TaskOptions(randomize_physics=False, object_ids=("box/0",), gripper_ids=(0,), object_region=0.0,
                        tcp_start_xy=0.0)
-    config = TrainConfig(variant="state", total_steps=12_000, n_envs=4, gradient_steps=2, learning_starts=1_000,
-                         net_arch=(128, 128), eval_every=12_000, eval_episodes=20, checkpoint_every=12_000,
-                         demo_episodes=0, task=task)
+    config = TrainConfig(variant="state", total_steps=6_000, n_envs=4, gradient_steps=2, learning_starts=1_000,
+                         learning_rate=1e-3, net_arch=(128, 128), eval_every=6_000, eval_episodes=20,
+                         checkpoint_every=6_000, demo_episodes=0, task=task)
 
     class Random:
         def __init__(self, space):

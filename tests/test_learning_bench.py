@@ -26,11 +26,22 @@ def test_sac_update_benchmark_measures_each_setting():
         sac_updates(repeats=0)
 
 
-def test_bench_sac_command_writes_its_json(tmp_path, capsys):
+def test_bench_sac_command_writes_its_json(tmp_path, capsys, monkeypatch):
+    """The command's wiring only (the measurement itself is the test above): options reach sac_updates, and the
+    JSON it prints and writes carries its result and the command line."""
     from adaptgrasp.cli import main
+    from adaptgrasp.learning import bench
 
-    out = tmp_path / "sac.json"
-    assert main(["bench", "sac", "--repeats", "1", "--updates", "2", "--json", "--out", str(out)]) == 0
+    calls = []
+
+    def fake(**kwargs):
+        calls.append(kwargs)
+        return {"ms_per_update": {"adam_threads2": 9.0}, "updates_per_repeat": kwargs["updates"]}
+
+    monkeypatch.setattr(bench, "sac_updates", fake)
+    out = tmp_path / "results" / "sac.json"
+    assert main(["bench", "sac", "--repeats", "1", "--updates", "2", "--seed", "7", "--json", "--out", str(out)]) == 0
+    assert calls == [{"repeats": 1, "updates": 2, "seed": 7}]
     saved = json.loads(out.read_text())
-    assert saved["command"].startswith("adaptgrasp bench sac") and len(saved["ms_per_update"]) == 3
-    assert saved["updates_per_repeat"] == 2  # the option reaches the benchmark
+    assert saved == json.loads(capsys.readouterr().out)
+    assert saved["command"].startswith("adaptgrasp bench sac") and saved["ms_per_update"] == {"adam_threads2": 9.0}
