@@ -14,14 +14,31 @@ from adaptgrasp.sim.scripted import ScriptedController
 from adaptgrasp.sim.task import GraspLiftEnv
 
 
+def cpu_description(cpuinfo: str) -> dict:
+    """Name, model number and widest vector unit of the first processor in a /proc/cpuinfo text."""
+    fields = {}
+    for line in cpuinfo.splitlines():
+        if not line.strip():
+            if fields:
+                break  # the first processor's block is enough
+            continue
+        key, _, value = line.partition(":")
+        fields[key.strip()] = value.strip()
+    flags = set(fields.get("flags", "").split())
+    return {"cpu": fields.get("model name", ""),
+            "cpu_model": ", ".join(f"{k} {fields[k]}" for k in ("cpu family", "model", "stepping") if k in fields),
+            "cpu_vector": next((v for v in ("amx_tile", "avx512f", "avx2", "avx") if v in flags), None)}
+
+
 def machine() -> dict:
-    cpu = platform.processor() or ""
+    """The machine a figure was measured on. The CPU's model number and widest vector unit go with its name: hosts
+    sold under one name ("Intel Xeon Processor @ 2.00GHz") can differ severalfold in SAC update cost."""
     try:
         with open("/proc/cpuinfo") as f:
-            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+            cpu = cpu_description(f.read())
     except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "mujoco": mujoco.__version__,
+        cpu = {"cpu": platform.processor() or "", "cpu_model": "", "cpu_vector": None}
+    return {**cpu, "cores": os.cpu_count(), "python": platform.python_version(), "mujoco": mujoco.__version__,
             "platform": platform.platform()}
 
 
