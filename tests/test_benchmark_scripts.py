@@ -148,3 +148,27 @@ def test_grasp_features_records_the_oracles_grasp_and_pairs_episodes(tmp_path, t
     assert held["grip_cmd"] == 1.0 and held["lateral_cmd"] == 0.0 and abs(held["grasp_dxy"]) < 0.01
     bad = _script("grasp_features.py", run, "--episodes", 0, check=False)
     assert bad.returncode != 0 and "--episodes must be >= 1" in bad.stderr
+
+
+def test_grip_force_ceiling_scales_each_grippers_force_and_replays_the_same_episodes():
+    import dataclasses
+
+    from adaptgrasp.sim.grippers import GripperRanges
+    from adaptgrasp.sim.scripted import ScriptedController, run_episodes
+    from adaptgrasp.sim.task import GraspLiftEnv
+
+    result = json.loads(_script("grip_force_ceiling.py", "--scales", 2, "--episodes", 3, "--hard-episodes", 2,
+                                "--workers", 1).stdout)
+    (row,) = result["rows"]
+    assert row["scale"] == 2.0 and row["grip_force_range_n"] == [5.0, 10.0]
+    assert set(row["hard_corner"]) == set(result["controllers"]) == {"fixed_fast", "fixed_slow", "adaptive"}
+    strong = dataclasses.replace(GripperRanges(), grip_force=(5.0, 10.0))
+    envs = {k: GraspLiftEnv(snapshot=False, gripper_ranges=r) for k, r in (("nominal", GripperRanges()),
+                                                                             ("strong", strong))}
+    grippers = {k: (env.reset(seed=result["seed"]), env.gripper)[1] for k, env in envs.items()}
+    assert grippers["strong"].grip_force == 2 * grippers["nominal"].grip_force  # the same gripper, twice the force
+    assert grippers["strong"].finger_length == grippers["nominal"].finger_length
+    records = run_episodes(envs["strong"], ScriptedController("adaptive"), 3, result["seed"])
+    assert row["randomized"]["adaptive"]["success_rate"] == sum(r["success"] for r in records) / 3
+    bad = _script("grip_force_ceiling.py", "--scales", 0, check=False)
+    assert bad.returncode != 0 and "--scales must lie in [0.25, 10]" in bad.stderr
