@@ -78,6 +78,22 @@ def test_precision_reward_names_its_arm_and_reaches_the_task():
         TaskOptions(precision_reward=-1.0)
 
 
+def test_grip_force_scale_names_its_arm_and_scales_each_grippers_force():
+    from adaptgrasp.sim.task import GraspLiftEnv
+
+    config = TrainConfig(task=TaskOptions(grip_force_scale=1.25))
+    assert config.label == "latent_env (grip force x1.25)" and TrainConfig().label == "latent_env"
+    assert TrainConfig.from_dict(config.to_dict()).task.grip_force_scale == 1.25  # saved with the run
+    envs = [GraspLiftEnv(c.task.task_config()) for c in (TrainConfig(), config)]
+    nominal, strong = ((env.reset(seed=11), env.gripper)[1] for env in envs)
+    assert strong.id == nominal.id and strong.grip_force == pytest.approx(1.25 * nominal.grip_force)
+    assert np.array_equal(strong.normalized(), nominal.normalized())  # x_G, what the grammar sees, is unchanged
+    for env in envs:
+        env.close()
+    with pytest.raises(ValueError, match=r"task.grip_force_scale must lie in \[0.25, 10\]"):
+        TaskOptions(grip_force_scale=0.0)
+
+
 def test_grasp_precision_reward_names_its_arm_and_reaches_the_task():
     config = TrainConfig(task=TaskOptions(grasp_precision_reward=2.0))
     assert config.label == "latent_env (grasp precision reward 2)"

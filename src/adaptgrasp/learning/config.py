@@ -65,6 +65,10 @@ class TaskOptions:
     """`RewardWeights.grasp_precision`: the same sharp term paid only while the object is held, so a centred grasp
     earns more than an off-centre one but hovering at the centre earns nothing extra (it did with precision_reward,
     whose policies stalled beside the object). 0: off."""
+    grip_force_scale: float = 1.0
+    """A what-if on the task's slip physics, not the benchmark: scales both ends of the grippers' force-limit range
+    (`GripperRanges.grip_force`, 2.5-5 N), so each gripper id keeps its draw and its normalized descriptor x_G.
+    1: the benchmark (benchmarks/results/grip_force_ceiling.json: the oracles' ceiling at other scales)."""
 
     def __post_init__(self):
         if self.setpoint_error and not self.proprioception:
@@ -73,15 +77,21 @@ class TaskOptions:
         if self.fill_discount is not None and not (
                 isinstance(self.fill_discount, (int, float)) and 0 < self.fill_discount <= 1):
             raise ValueError(f"task.fill_discount must lie in (0, 1], got {self.fill_discount!r}")
+        if not (isinstance(self.grip_force_scale, (int, float)) and 0.25 <= self.grip_force_scale <= 10):
+            raise ValueError(f"task.grip_force_scale must lie in [0.25, 10], got {self.grip_force_scale!r}")
         for name in ("precision_reward", "grasp_precision_reward"):
             weight = getattr(self, name)
             if not (isinstance(weight, (int, float)) and 0 <= weight <= 10):
                 raise ValueError(f"task.{name} must lie in [0, 10], got {weight!r}")
 
     def task_config(self):
+        from adaptgrasp.sim.grippers import GripperRanges
         from adaptgrasp.sim.task import RewardWeights, TaskConfig
 
-        return TaskConfig(randomize_physics=self.randomize_physics, object_ids=self.object_ids,
+        ranges = GripperRanges()
+        if self.grip_force_scale != 1.0:
+            ranges = dataclasses.replace(ranges, grip_force=tuple(self.grip_force_scale * f for f in ranges.grip_force))
+        return TaskConfig(randomize_physics=self.randomize_physics, object_ids=self.object_ids, gripper_ranges=ranges,
                           gripper_ids=self.gripper_ids, horizon=self.horizon, object_region=self.object_region,
                           tcp_start_xy=self.tcp_start_xy, lift_height=self.lift_height,
                           proprioception=self.proprioception, setpoint_error=self.setpoint_error,
@@ -237,7 +247,8 @@ class TrainConfig:
             ([f"target entropy {self.target_entropy:g}"] if self.target_entropy != -1.0 else []) + \
             ([f"{self.n_steps}-step returns"] if self.n_steps != 1 else []) + \
             ([f"precision reward {self.task.precision_reward:g}"] if self.task.precision_reward else []) + \
-            ([f"grasp precision reward {w:g}"] if (w := self.task.grasp_precision_reward) else [])
+            ([f"grasp precision reward {w:g}"] if (w := self.task.grasp_precision_reward) else []) + \
+            ([f"grip force x{f:g}"] if (f := self.task.grip_force_scale) != 1.0 else [])
         return self.variant + (f" ({', '.join(options)})" if options else "")
 
     def to_dict(self) -> dict:
