@@ -6,7 +6,7 @@ import re
 import numpy as np
 import pytest
 import torch
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -39,13 +39,22 @@ def test_project_has_unit_norm_up_to_eps(q_hat, q_ref):
         assert abs(np.linalg.norm(p) - 1.0) <= 1e-5
 
 
+def _dot_rounding(p, q):
+    """The rounding bound of a 4-term dot product, 4 u sum |p_i q_i|. Where q_hat . q_ref is exactly 0 (sign +1),
+    the computed p . q_ref is a rounding residue of either sign: -5.1e-54 for the example below, whose two nonzero
+    terms cancel exactly but are summed with a fused multiply-add."""
+    return 4 * np.finfo(np.float64).eps * float(np.abs(np.asarray(p)) @ np.abs(np.asarray(q)))
+
+
 @SETTINGS
 @given(raw_quat, unit_quat)
+@example(np.array([2.0 ** -149, -(2.0 ** -149), 0.0, 0.0]),  # found by hypothesis in CI
+         np.array([-0.4999999999999999, -0.4999999999999999, -0.4999999999999999, -0.5000000000000003]))
 def test_project_sign_agrees_with_reference(q_hat, q_ref):
     p = project(q_hat, q_ref)
-    assert float(p @ q_ref) >= 0.0
+    assert float(p @ q_ref) >= -_dot_rounding(p, q_ref)
     p_t = project(torch.as_tensor(q_hat), torch.as_tensor(q_ref))
-    assert float(p_t @ torch.as_tensor(q_ref)) >= 0.0
+    assert float(p_t @ torch.as_tensor(q_ref)) >= -_dot_rounding(p_t.numpy(), q_ref)
     np.testing.assert_allclose(p_t.numpy(), p, rtol=1e-12, atol=0)
     # P only rescales and possibly flips q_hat: it stays on q_hat's line (checked after dividing both by their largest
     # entry, so that hypothesis's tiny inputs do not underflow the products).
