@@ -11,7 +11,6 @@ succeed. Scale 1 is the benchmark as it stands; the others are what-ifs, not the
 """
 
 import argparse
-import dataclasses
 import json
 import math
 import multiprocessing as mp
@@ -30,8 +29,7 @@ SEED = 5_000_000
 
 def cells(job: tuple[float, int, int]) -> dict:
     scale, episodes, hard_episodes = job
-    nominal = GripperRanges()
-    ranges = dataclasses.replace(nominal, grip_force=tuple(scale * f for f in nominal.grip_force))
+    ranges = GripperRanges().with_grip_force_scaled(scale)
     env = GraspLiftEnv(snapshot=False, gripper_ranges=ranges)
     out = {"scale": scale, "grip_force_range_n": list(ranges.grip_force)}
     regimes = (("randomized", episodes, None), ("hard_corner", hard_episodes, {"physics": HARD_CORNER}))

@@ -88,9 +88,7 @@ class TaskOptions:
         from adaptgrasp.sim.grippers import GripperRanges
         from adaptgrasp.sim.task import RewardWeights, TaskConfig
 
-        ranges = GripperRanges()
-        if self.grip_force_scale != 1.0:
-            ranges = dataclasses.replace(ranges, grip_force=tuple(self.grip_force_scale * f for f in ranges.grip_force))
+        ranges = GripperRanges().with_grip_force_scaled(self.grip_force_scale)
         return TaskConfig(randomize_physics=self.randomize_physics, object_ids=self.object_ids, gripper_ranges=ranges,
                           gripper_ids=self.gripper_ids, horizon=self.horizon, object_region=self.object_region,
                           tcp_start_xy=self.tcp_start_xy, lift_height=self.lift_height,

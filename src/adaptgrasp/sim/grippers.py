@@ -9,6 +9,7 @@ Gripper frame (all geometry below): origin at the tool centre point (TCP), midwa
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -41,6 +42,11 @@ class GripperRanges:
             low, high = getattr(self, name)
             if not (math.isfinite(low) and math.isfinite(high)) or low <= 0 or low > high:
                 raise ValueError(f"gripper range {name}=({low}, {high}): need 0 < min <= max, finite")
+
+    def with_grip_force_scaled(self, scale: float) -> GripperRanges:
+        """These ranges with the force limit's scaled at both ends: every gripper id keeps its draw within the range,
+        so its force scales by `scale` and its other parameters and normalized descriptor stay the same."""
+        return dataclasses.replace(self, grip_force=tuple(scale * f for f in self.grip_force))
 
 
 PARAM_NAMES: tuple[str, ...] = (
