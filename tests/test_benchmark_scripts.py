@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from adaptgrasp.sim.physics import NOMINAL, PARAM_NAMES
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "benchmarks" / "scripts"
@@ -136,6 +138,24 @@ def test_grasp_features_slip_rate_per_tercile():
     assert "grasp_dz" not in result  # no episode has it
 
 
+def test_grasp_features_mean_grip_samples_every_dimension_but_the_grippers():
+    sys.path.insert(0, str(SCRIPTS))
+    try:
+        from grasp_features import policy_actor
+    finally:
+        sys.path.remove(str(SCRIPTS))
+
+    class Policy:  # mean (0.1, 0.2, 0.3, 0.9); a sample adds 1 to every dimension
+        def predict(self, obs, deterministic):
+            mean = np.array([0.1, 0.2, 0.3, 0.9])
+            return (mean if deterministic else mean + 1.0), None
+
+    obs = np.zeros(3)
+    assert np.allclose(policy_actor(Policy(), sampled=False)(obs), [0.1, 0.2, 0.3, 0.9])
+    assert np.allclose(policy_actor(Policy(), sampled=True)(obs), [1.1, 1.2, 1.3, 1.9])
+    assert np.allclose(policy_actor(Policy(), sampled=True, mean_grip=True)(obs), [1.1, 1.2, 1.3, 0.9])
+
+
 def test_grasp_features_records_the_oracles_grasp_and_pairs_episodes(tmp_path, tiny_state_run):
     run = tiny_state_run(tmp_path / "run", 200)
     result = json.loads(_script("grasp_features.py", run, "--episodes", 3).stdout)
@@ -148,6 +168,8 @@ def test_grasp_features_records_the_oracles_grasp_and_pairs_episodes(tmp_path, t
     assert held["grip_cmd"] == 1.0 and held["lateral_cmd"] == 0.0 and abs(held["grasp_dxy"]) < 0.01
     bad = _script("grasp_features.py", run, "--episodes", 0, check=False)
     assert bad.returncode != 0 and "--episodes must be >= 1" in bad.stderr
+    lone = _script("grasp_features.py", run, "--mean-grip", check=False)
+    assert lone.returncode != 0 and "--mean-grip needs --sampled" in lone.stderr
 
 
 def test_grip_force_ceiling_scales_each_grippers_force_and_replays_the_same_episodes():

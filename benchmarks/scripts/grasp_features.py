@@ -17,9 +17,11 @@ outcome and the grasp as it was at the first held step and over the held steps t
 It then compares slips with successes (medians), gives the policy's slip rate per tercile of each feature, and counts,
 episode by episode, the policy's failures that each oracle lifts and the oracles' failures that the policy lifts.
 `--aim-offsets` adds the fixed oracle aiming off centre by each distance, on the same episodes: what an imprecise
-grasp costs a controller that otherwise acts as the oracle does.
+grasp costs a controller that otherwise acts as the oracle does. `--sampled --mean-grip` samples every action
+dimension but the gripper's, which takes the policy's mean: what the exploration noise on the grip costs.
 
-    python benchmarks/scripts/grasp_features.py RUN_DIR [--episodes 400] [--step N] [--sampled] [--aim-offsets M ...]
+    python benchmarks/scripts/grasp_features.py RUN_DIR [--episodes 400] [--step N] [--sampled [--mean-grip]]
+        [--aim-offsets M ...]
 """
 
 import argparse
@@ -75,6 +77,22 @@ def rollout(env, seed: int, act, on_reset=None) -> dict:
     return row
 
 
+def policy_actor(policy, sampled: bool, mean_grip: bool = False):
+    """obs -> action: the policy's mean, its sample, or (mean_grip) its sample with the gripper dimension (the last)
+    replaced by the mean."""
+    if not sampled:
+        return lambda obs: policy.predict(obs, deterministic=True)[0]
+    if not mean_grip:
+        return lambda obs: policy.predict(obs, deterministic=False)[0]
+
+    def act(obs):
+        action = np.array(policy.predict(obs, deterministic=False)[0], dtype=np.float64)
+        action[-1] = policy.predict(obs, deterministic=True)[0][-1]
+        return action
+
+    return act
+
+
 def medians(rows: list[dict]) -> dict:
     out = {"episodes": len(rows)}
     for name in FEATURES:
@@ -104,19 +122,24 @@ def main() -> None:
                         help="also run the fixed oracle aiming this far (m) off centre along the fingers' width")
     parser.add_argument("--sampled", action="store_true",
                         help="sample the policy's actions as training does, instead of its deterministic mean")
+    parser.add_argument("--mean-grip", action="store_true",
+                        help="with --sampled: the gripper dimension takes the policy's mean (no exploration noise)")
     args = parser.parse_args()
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")
+    if args.mean_grip and not args.sampled:
+        parser.error("--mean-grip needs --sampled (the deterministic policy's grip is its mean already)")
     if any(not abs(d) <= 0.05 for d in args.aim_offsets):
         parser.error("--aim-offsets must lie in [-0.05, 0.05] m")
     config, policy, env = load_run(args.run, step=args.step)
     oracles = {mode: ScriptedController(mode) for mode in ("fixed", "adaptive")}
     oracles |= {f"fixed, aim {1000 * d:g} mm off": ScriptedController("fixed", ScriptedSettings(aim_offset=d))
                 for d in args.aim_offsets}
+    act = policy_actor(policy, args.sampled, args.mean_grip)
     policy_rows, oracle_rows = [], {mode: [] for mode in oracles}
     for i in tqdm(range(args.episodes), desc="episodes", unit="ep"):
         seed = 5_000_000 + i
-        policy_rows.append(rollout(env, seed, lambda obs: policy.predict(obs, deterministic=not args.sampled)[0]))
+        policy_rows.append(rollout(env, seed, act))
         for mode, oracle in oracles.items():
             oracle_rows[mode].append(rollout(env, seed, lambda _obs, o=oracle: o.act(env.unwrapped), oracle.reset))
     env.close()
@@ -124,12 +147,13 @@ def main() -> None:
                                         for p, o in zip(policy_rows, rows))
               for mode, rows in oracle_rows.items()}
     step = (f" --step {args.step}" if args.step is not None else "") + (" --sampled" if args.sampled else "")
+    step += " --mean-grip" if args.mean_grip else ""
     if args.aim_offsets:
         step += " --aim-offsets " + " ".join(f"{d:g}" for d in args.aim_offsets)
     print(json.dumps({
         "command": f"python benchmarks/scripts/grasp_features.py {args.run} --episodes {args.episodes}{step}",
         "machine": machine(), "run_label": config.label, "episodes": args.episodes,
-        "policy_actions": "sampled" if args.sampled else "deterministic",
+        "policy_actions": ("sampled, mean grip" if args.mean_grip else "sampled") if args.sampled else "deterministic",
         "policy": summary(policy_rows) | {"slip_rate_by_feature_tercile": slip_by_tercile(policy_rows)},
         "oracles": {mode: summary(rows) for mode, rows in oracle_rows.items()},
         "paired_outcomes": {mode: dict(sorted(c.items())) for mode, c in paired.items()},
