@@ -94,6 +94,16 @@ def test_grip_force_scale_names_its_arm_and_scales_each_grippers_force():
         TaskOptions(grip_force_scale=0.0)
 
 
+def test_max_displacement_names_its_arm_and_scales_the_tcp_step():
+    config = TrainConfig(task=TaskOptions(max_displacement=0.01))
+    assert config.label == "latent_env (max displacement 10 mm)"
+    assert TrainConfig.from_dict(config.to_dict()).task.max_displacement == 0.01  # saved with the run
+    assert TrainConfig.from_dict(TrainConfig().to_dict() | {"task": {}}).task.max_displacement == 0.02
+    assert config.task.task_config().max_displacement == 0.01
+    with pytest.raises(ValueError, match=r"task.max_displacement must lie in \[0.002, 0.1\] m"):
+        TaskOptions(max_displacement=0.5)
+
+
 def test_grasp_precision_reward_names_its_arm_and_reaches_the_task():
     config = TrainConfig(task=TaskOptions(grasp_precision_reward=2.0))
     assert config.label == "latent_env (grasp precision reward 2)"

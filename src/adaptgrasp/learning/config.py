@@ -69,6 +69,9 @@ class TaskOptions:
     """A what-if on the task's slip physics, not the benchmark: scales both ends of the grippers' force-limit range
     (`GripperRanges.grip_force`, 2.5-5 N), so each gripper id keeps its draw and its normalized descriptor x_G.
     1: the benchmark (benchmarks/results/grip_force_ceiling.json: the oracles' ceiling at other scales)."""
+    max_displacement: float = 0.02
+    """`TaskConfig.max_displacement` (m): the TCP displacement of a full-scale action. 0.02 is the benchmark; smaller
+    makes a mm-scale correction a larger action, relative to SAC's sampling noise, at the cost of a slower approach."""
 
     def __post_init__(self):
         if self.setpoint_error and not self.proprioception:
@@ -79,6 +82,8 @@ class TaskOptions:
             raise ValueError(f"task.fill_discount must lie in (0, 1], got {self.fill_discount!r}")
         if not (isinstance(self.grip_force_scale, (int, float)) and 0.25 <= self.grip_force_scale <= 10):
             raise ValueError(f"task.grip_force_scale must lie in [0.25, 10], got {self.grip_force_scale!r}")
+        if not (isinstance(self.max_displacement, (int, float)) and 0.002 <= self.max_displacement <= 0.1):
+            raise ValueError(f"task.max_displacement must lie in [0.002, 0.1] m, got {self.max_displacement!r}")
         for name in ("precision_reward", "grasp_precision_reward"):
             weight = getattr(self, name)
             if not (isinstance(weight, (int, float)) and 0 <= weight <= 10):
@@ -93,6 +98,7 @@ class TaskOptions:
                           gripper_ids=self.gripper_ids, horizon=self.horizon, object_region=self.object_region,
                           tcp_start_xy=self.tcp_start_xy, lift_height=self.lift_height,
                           proprioception=self.proprioception, setpoint_error=self.setpoint_error,
+                          max_displacement=float(self.max_displacement),
                           reward_weights=RewardWeights(fill_discount=float(self.fill_discount or 1.0),
                                                        precision=float(self.precision_reward),
                                                        grasp_precision=float(self.grasp_precision_reward)))
@@ -246,7 +252,8 @@ class TrainConfig:
             ([f"{self.n_steps}-step returns"] if self.n_steps != 1 else []) + \
             ([f"precision reward {self.task.precision_reward:g}"] if self.task.precision_reward else []) + \
             ([f"grasp precision reward {w:g}"] if (w := self.task.grasp_precision_reward) else []) + \
-            ([f"grip force x{f:g}"] if (f := self.task.grip_force_scale) != 1.0 else [])
+            ([f"grip force x{f:g}"] if (f := self.task.grip_force_scale) != 1.0 else []) + \
+            ([f"max displacement {1000 * d:g} mm"] if (d := self.task.max_displacement) != 0.02 else [])
         return self.variant + (f" ({', '.join(options)})" if options else "")
 
     def to_dict(self) -> dict:
