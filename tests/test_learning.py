@@ -94,6 +94,16 @@ def test_grip_force_scale_names_its_arm_and_scales_each_grippers_force():
         TaskOptions(grip_force_scale=0.0)
 
 
+def test_close_radius_names_its_arm_and_reaches_the_task():
+    config = TrainConfig(task=TaskOptions(close_radius=0.004))
+    assert config.label == "latent_env (close radius 4 mm)"
+    assert TrainConfig.from_dict(config.to_dict()).task.close_radius == 0.004
+    assert TrainConfig.from_dict(TrainConfig().to_dict() | {"task": {}}).task.close_radius == 0.0
+    assert config.task.task_config().close_radius == 0.004
+    with pytest.raises(ValueError, match=r"task.close_radius must lie in \[0, 0.05\] m"):
+        TaskOptions(close_radius=-0.001)
+
+
 def test_max_displacement_names_its_arm_and_scales_the_tcp_step():
     config = TrainConfig(task=TaskOptions(max_displacement=0.01))
     assert config.label == "latent_env (max displacement 10 mm)"

@@ -632,6 +632,25 @@ def test_the_oracle_aims_off_centre_along_the_fingers_width_when_told(make_env):
     with pytest.raises(ValueError, match="aim_offset"):
         ScriptedController("fixed", ScriptedSettings(aim_offset=0.2))
 
+def test_close_radius_keeps_the_jaws_open_off_centre_until_the_first_hold(make_env):
+    # the oracle aiming 6 mm off along the fingers' width: a 4 mm radius refuses the grasp, an 8 mm one lets it close
+    controller = ScriptedController("fixed", ScriptedSettings(aim_offset=0.006))
+    for radius, closes in ((0.004, False), (0.008, True), (0.0, True)):
+        env = make_env(snapshot=False, randomize_physics=False, close_radius=radius)
+        env.reset(seed=0)
+        controller.reset(env)
+        gaps, done = [], False
+        while not done:
+            *_, terminated, truncated, info = env.step(controller.act(env))
+            gaps.append(env._last_state["gap"])
+            done = terminated or truncated
+        assert info["success"] == closes
+        if not closes:  # commanded closed for most of the episode, never left open
+            assert min(gaps) > 0.99 * env.gripper.max_aperture and info["failure"] == "no_grasp"
+    with pytest.raises(ValueError, match=r"close_radius must lie in \[0, 0.05\] m"):
+        make_env(close_radius=0.1)
+
+
 # ---------------------------------------------------------------------------------------------- 7. bad input
 @pytest.mark.parametrize("bad", [[np.nan, 0, 0, 0], [0, 0, 0, np.inf], [0, -np.inf, 0, 0]])
 def test_non_finite_actions_raise_and_leave_the_state_alone(make_env, bad):

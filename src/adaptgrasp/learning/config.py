@@ -72,6 +72,10 @@ class TaskOptions:
     max_displacement: float = 0.02
     """`TaskConfig.max_displacement` (m): the TCP displacement of a full-scale action. 0.02 is the benchmark; smaller
     makes a mm-scale correction a larger action, relative to SAC's sampling noise, at the cost of a slower approach."""
+    close_radius: float = 0.0
+    """`TaskConfig.close_radius` (m): a grasp primitive, not the benchmark (0: off). Until the first hold the jaws
+    close only while the object's centre is within this distance of the TCP along the fingers' width, so no grasp
+    starts off centre there, where the policy's slips are."""
 
     def __post_init__(self):
         if self.setpoint_error and not self.proprioception:
@@ -84,6 +88,8 @@ class TaskOptions:
             raise ValueError(f"task.grip_force_scale must lie in [0.25, 10], got {self.grip_force_scale!r}")
         if not (isinstance(self.max_displacement, (int, float)) and 0.002 <= self.max_displacement <= 0.1):
             raise ValueError(f"task.max_displacement must lie in [0.002, 0.1] m, got {self.max_displacement!r}")
+        if not (isinstance(self.close_radius, (int, float)) and 0 <= self.close_radius <= 0.05):
+            raise ValueError(f"task.close_radius must lie in [0, 0.05] m (0: off), got {self.close_radius!r}")
         for name in ("precision_reward", "grasp_precision_reward"):
             weight = getattr(self, name)
             if not (isinstance(weight, (int, float)) and 0 <= weight <= 10):
@@ -98,7 +104,7 @@ class TaskOptions:
                           gripper_ids=self.gripper_ids, horizon=self.horizon, object_region=self.object_region,
                           tcp_start_xy=self.tcp_start_xy, lift_height=self.lift_height,
                           proprioception=self.proprioception, setpoint_error=self.setpoint_error,
-                          max_displacement=float(self.max_displacement),
+                          max_displacement=float(self.max_displacement), close_radius=float(self.close_radius),
                           reward_weights=RewardWeights(fill_discount=float(self.fill_discount or 1.0),
                                                        precision=float(self.precision_reward),
                                                        grasp_precision=float(self.grasp_precision_reward)))
@@ -253,7 +259,8 @@ class TrainConfig:
             ([f"precision reward {self.task.precision_reward:g}"] if self.task.precision_reward else []) + \
             ([f"grasp precision reward {w:g}"] if (w := self.task.grasp_precision_reward) else []) + \
             ([f"grip force x{f:g}"] if (f := self.task.grip_force_scale) != 1.0 else []) + \
-            ([f"max displacement {1000 * d:g} mm"] if (d := self.task.max_displacement) != 0.02 else [])
+            ([f"max displacement {1000 * d:g} mm"] if (d := self.task.max_displacement) != 0.02 else []) + \
+            ([f"close radius {1000 * r:g} mm"] if (r := self.task.close_radius) else [])
         return self.variant + (f" ({', '.join(options)})" if options else "")
 
     def to_dict(self) -> dict:

@@ -36,8 +36,8 @@ Observation (Dict)
 Action (Box [-1, 1]^4, or ^5 with action_mode="pos_yaw")
     TCP displacement in the world frame, scaled to at most `max_displacement` per step, interpolated over the step;
     [yaw increment scaled to `max_yaw_step`]; gripper command g: -1 fully open, +1 fully closed (finger position
-    targets; each finger's force is limited by the gripper's grip_force). Out-of-range values are clipped; NaN or
-    inf raise ValueError.
+    targets; each finger's force is limited by the gripper's grip_force; with `close_radius` > 0 the jaws start to close
+    only near the object's centre). Out-of-range values are clipped; NaN or inf raise ValueError.
 
 Reward
     dense: sum of `RewardWeights` x terms, each raw term in `info["reward_terms"]`: reach = 1 - tanh(10 |p|),
@@ -150,6 +150,10 @@ class TaskConfig:
     """TCP displacement (m) of a full-scale action per control step."""
     max_yaw_step: float = 0.15
     """Yaw increment (rad) of a full-scale yaw action (pos_yaw only)."""
+    close_radius: float = 0.0
+    """A grasp primitive, off in the benchmark (0): until a pad touches the object, the fingers close only while the
+    object's centre lies within this distance (m) of the TCP along the fingers' width (the gripper's x axis, which
+    the closing jaws do not re-centre); a close command farther out opens them. The policy sees the offset in p."""
     reward_mode: str = "dense"
     """'dense' (weighted named terms) or 'sparse' (1 on success)."""
     reward_weights: RewardWeights = RewardWeights()
@@ -210,6 +214,8 @@ class TaskConfig:
             raise ValueError(f"reward_mode must be 'dense' or 'sparse', got {self.reward_mode!r}")
         if not 0 < self.max_displacement <= 0.1:
             raise ValueError(f"max_displacement must lie in (0, 0.1] m, got {self.max_displacement}")
+        if not (math.isfinite(self.close_radius) and 0 <= self.close_radius <= 0.05):
+            raise ValueError(f"close_radius must lie in [0, 0.05] m (0: off), got {self.close_radius}")
         if not 0 < self.max_yaw_step <= math.pi:
             raise ValueError(f"max_yaw_step must lie in (0, pi] rad, got {self.max_yaw_step}")
         if not 0 < self.lift_height <= 0.3:
@@ -502,6 +508,13 @@ class GraspLiftEnv(gym.Env):
         goal[2] = max(goal[2], -0.02)
         goal.append(start[3] + cfg.max_yaw_step * act[3] if cfg.action_mode == "pos_yaw" else start[3])
         finger_goal = (act[-1] + 1.0) / 2.0 * self.gripper.max_aperture / 2.0
+        # Checked only before the pads touch: closing jaws can squeeze a tapered object sideways, and reopening then
+        # would drop a grasp the benchmark holds.
+        if cfg.close_radius and not self._ever_grasped and not any(self._last_state["pads"]):
+            px, py = self._last_state["p"][:2].tolist()
+            yaw = start[3]  # the fingers close along the gripper's y axis; their width lies along its x axis
+            if abs(math.cos(yaw) * px + math.sin(yaw) * py) > cfg.close_radius:
+                finger_goal = 0.0  # off centre along the width: the primitive keeps the jaws open
         finger_step = FINGER_SPEED * CONTROL_DT / INTERPOLATION_CHUNKS
         finger = self._finger_setpoint
         ctrl = data.ctrl
