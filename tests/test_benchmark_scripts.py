@@ -138,6 +138,21 @@ def test_grasp_features_slip_rate_per_tercile():
     assert "grasp_dz" not in result  # no episode has it
 
 
+def test_grasp_features_slip_rate_per_count():
+    sys.path.insert(0, str(SCRIPTS))
+    try:
+        from grasp_features import slip_by_count
+    finally:
+        sys.path.remove(str(SCRIPTS))
+    # bumping the object with one pad for 2 or more steps before the hold: those slip
+    rows = [{"outcome": "slip" if n >= 2 else "success", "one_pad_steps": n, "regrasps": 1, "tipped": 0}
+            for n in (0, 0, 1, 1, 2, 3, 5)] + [{"outcome": "no_grasp"}]
+    result = slip_by_count(rows)
+    assert result["one_pad_steps"] == {"0": {"episodes": 2, "slip_rate": 0.0}, "1": {"episodes": 2, "slip_rate": 0.0},
+                                       "2": {"episodes": 1, "slip_rate": 1.0}, "3+": {"episodes": 2, "slip_rate": 1.0}}
+    assert result["regrasps"] == {"1": {"episodes": 7, "slip_rate": 0.4286}}
+
+
 def test_grasp_features_mean_grip_samples_every_dimension_but_the_grippers():
     sys.path.insert(0, str(SCRIPTS))
     try:
@@ -154,6 +169,11 @@ def test_grasp_features_mean_grip_samples_every_dimension_but_the_grippers():
     assert np.allclose(policy_actor(Policy(), sampled=False)(obs), [0.1, 0.2, 0.3, 0.9])
     assert np.allclose(policy_actor(Policy(), sampled=True)(obs), [1.1, 1.2, 1.3, 1.9])
     assert np.allclose(policy_actor(Policy(), sampled=True, mean_grip=True)(obs), [1.1, 1.2, 1.3, 0.9])
+    holding = [False]
+    still = policy_actor(Policy(), sampled=True, still_when=lambda: holding[0])
+    assert np.allclose(still(obs), [1.1, 1.2, 1.3, 1.9])
+    holding[0] = True  # from the first hold on, the horizontal commands are zeroed
+    assert np.allclose(still(obs), [0.0, 0.0, 1.3, 1.9])
 
 
 def test_grasp_features_records_the_oracles_grasp_and_pairs_episodes(tmp_path, tiny_state_run):
@@ -166,10 +186,22 @@ def test_grasp_features_records_the_oracles_grasp_and_pairs_episodes(tmp_path, t
     # the oracle closes fully and holds still sideways while it lifts
     held = result["oracles"]["fixed"]["medians_by_outcome"]["success"]
     assert held["grip_cmd"] == 1.0 and held["lateral_cmd"] == 0.0 and abs(held["grasp_dxy"]) < 0.01
+    # it closes standing still, after a clean approach: no bumping, one grasp, nothing tipped
+    assert held["z_cmd_at_close"] == 0.0 and held["xy_cmd_at_close"] == 0.0 and held["regrasps"] == 1
+    assert held["tip_before_hold"] > -0.003 and held["tipped"] == 0
+    assert set(result["action_noise"]) == {"far", "near", "held"}
+    assert all(0 < s < 10 for phase in result["action_noise"].values() for s in phase.get("pre_tanh_std", []))
+    raised = json.loads(_script("grasp_features.py", run, "--episodes", 2, "--grasp-raises", 0.01).stdout)
+    higher = raised["oracles"]["adaptive, grasp 10 mm higher"]["medians_by_outcome"]
+    usual = raised["oracles"]["adaptive"]["medians_by_outcome"]
+    # nominal physics: both lift the object, the raised oracle from ~10 mm higher on it
+    assert abs(usual["success"]["grasp_dz"] - higher["success"]["grasp_dz"] - 0.01) < 0.003
     bad = _script("grasp_features.py", run, "--episodes", 0, check=False)
     assert bad.returncode != 0 and "--episodes must be >= 1" in bad.stderr
     lone = _script("grasp_features.py", run, "--mean-grip", check=False)
     assert lone.returncode != 0 and "--mean-grip needs --sampled" in lone.stderr
+    low = _script("grasp_features.py", run, "--grasp-raises", -0.01, check=False)
+    assert low.returncode != 0 and "--grasp-raises must lie in [0, 0.05] m" in low.stderr
 
 
 def test_grip_force_ceiling_scales_each_grippers_force_and_replays_the_same_episodes():

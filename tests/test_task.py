@@ -632,6 +632,21 @@ def test_the_oracle_aims_off_centre_along_the_fingers_width_when_told(make_env):
     with pytest.raises(ValueError, match="aim_offset"):
         ScriptedController("fixed", ScriptedSettings(aim_offset=0.2))
 
+def test_the_oracle_grasps_higher_on_the_object_when_told(make_env):
+    env = make_env(snapshot=False, randomize_physics=False)
+    heights = {}
+    for raise_ in (0.0, 0.01):
+        controller = ScriptedController("fixed", ScriptedSettings(grasp_raise=raise_))
+        env.reset(seed=0, options={"object": "box/3"})
+        controller.reset(env)
+        while not env._last_state["grasped"]:
+            env.step(controller.act(env))
+        heights[raise_] = env._last_state["tcp_z"]
+    assert abs(heights[0.01] - heights[0.0] - 0.01) < 0.002
+    with pytest.raises(ValueError, match="grasp_raise"):
+        ScriptedController("fixed", ScriptedSettings(grasp_raise=-0.01))
+
+
 def test_close_radius_keeps_the_jaws_open_off_centre_until_the_first_hold(make_env):
     # the oracle aiming 6 mm off along the fingers' width: a 4 mm radius refuses the grasp, an 8 mm one lets it close
     controller = ScriptedController("fixed", ScriptedSettings(aim_offset=0.006))

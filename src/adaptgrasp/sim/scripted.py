@@ -41,6 +41,9 @@ class ScriptedSettings:
     """Aim this far (m) off the object's centre along the gripper's x axis (the fingers' width, which the closing
     jaws do not re-centre): a diagnostic of how much grasp precision matters
     (`benchmarks/scripts/grasp_features.py --aim-offsets`)."""
+    grasp_raise: float = 0.0
+    """Close this far (m) above the usual grasp height (the object's resting centre, or as low as the fingertips
+    clear the table): a diagnostic of what a shallow grasp, high on the object, costs."""
 
 
 def grip_ratio(params: dict, nominal_mass: float, grip_force: float) -> float:
@@ -60,6 +63,8 @@ class ScriptedController:
             raise ValueError(f"lift_speed must lie in (0, 1], got {settings.lift_speed}")
         if not (math.isfinite(settings.aim_offset) and abs(settings.aim_offset) <= 0.05):
             raise ValueError(f"aim_offset must lie in [-0.05, 0.05] m, got {settings.aim_offset}")
+        if not (math.isfinite(settings.grasp_raise) and 0 <= settings.grasp_raise <= 0.05):
+            raise ValueError(f"grasp_raise must lie in [0, 0.05] m, got {settings.grasp_raise}")
         self.mode, self.settings = mode, settings
 
     def lift_speed_for(self, env) -> float:
@@ -88,7 +93,7 @@ class ScriptedController:
         setpoint = env._setpoint[:3]
         scale = cfg.max_displacement
         top = env._rest_z + env.target.extents[2] - env.target.rest_height
-        grasp_z = max(env._rest_z, TIP_BELOW_TCP + 0.004)
+        grasp_z = max(env._rest_z, TIP_BELOW_TCP + 0.004) + s.grasp_raise
         hover_z = top + TIP_BELOW_TCP + s.hover
         yaw = env._setpoint[3]
         aim = obj[:2] + s.aim_offset * np.array([math.cos(yaw), math.sin(yaw)])
