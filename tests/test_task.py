@@ -18,7 +18,7 @@ import trimesh
 from gymnasium.utils.env_checker import check_env
 
 from adaptgrasp.sim import physics as phys
-from adaptgrasp.sim.grippers import HELD_OUT_FIRST_ID, TIP_BELOW_TCP, make_gripper
+from adaptgrasp.sim.grippers import HELD_OUT_FIRST_ID, TIP_BELOW_TCP, GripperRanges, make_gripper
 from adaptgrasp.sim.objects import TRAIN_FAMILIES, SizeLimits, target_from_id
 from adaptgrasp.sim.scene import CameraPose
 from adaptgrasp.sim.scripted import ScriptedController, ScriptedSettings, run_episodes
@@ -632,6 +632,7 @@ def test_the_oracle_aims_off_centre_along_the_fingers_width_when_told(make_env):
     with pytest.raises(ValueError, match="aim_offset"):
         ScriptedController("fixed", ScriptedSettings(aim_offset=0.2))
 
+
 def test_the_oracle_grasps_higher_on_the_object_when_told(make_env):
     env = make_env(snapshot=False, randomize_physics=False)
     heights = {}
@@ -647,7 +648,7 @@ def test_the_oracle_grasps_higher_on_the_object_when_told(make_env):
         ScriptedController("fixed", ScriptedSettings(grasp_raise=-0.01))
 
 
-def test_close_radius_keeps_the_jaws_open_off_centre_until_the_first_hold(make_env):
+def test_close_radius_keeps_the_jaws_open_off_centre_before_contact(make_env):
     # the oracle aiming 6 mm off along the fingers' width: a 4 mm radius refuses the grasp, an 8 mm one lets it close
     controller = ScriptedController("fixed", ScriptedSettings(aim_offset=0.006))
     for radius, closes in ((0.004, False), (0.008, True), (0.0, True)):
@@ -660,10 +661,28 @@ def test_close_radius_keeps_the_jaws_open_off_centre_until_the_first_hold(make_e
             gaps.append(env._last_state["gap"])
             done = terminated or truncated
         assert info["success"] == closes
-        if not closes:  # commanded closed for most of the episode, never left open
+        if not closes:  # commanded shut for most of the episode, the jaws never closed
             assert min(gaps) > 0.99 * env.gripper.max_aperture and info["failure"] == "no_grasp"
     with pytest.raises(ValueError, match=r"close_radius must lie in \[0, 0.05\] m"):
         make_env(close_radius=0.1)
+
+
+def test_close_radius_lets_closing_jaws_squeeze_the_object_sideways(make_env):
+    # a morphed cube that the centred oracle's closing jaws push ~24 mm along their width before both pads hold it:
+    # the gate is checked only before contact, so it does not reopen them (checked until the hold, it did)
+    env = make_env(snapshot=False, close_radius=0.004, gripper_ranges=GripperRanges().with_grip_force_scaled(1.25))
+    controller = ScriptedController("adaptive")
+    env.reset(seed=5_000_005)
+    controller.reset(env)
+    widest, done = 0.0, False
+    while not done:
+        *_, terminated, truncated, info = env.step(controller.act(env))
+        done = terminated or truncated
+        if not env._ever_grasped:
+            p, yaw = env._last_state["p"], env._setpoint[3]
+            widest = max(widest, abs(math.cos(yaw) * p[0] + math.sin(yaw) * p[1]))
+    assert info["object_id"] == "morphed_cube/160" and widest > 0.01  # pushed far past the radius before the hold
+    assert info["success"]
 
 
 # ---------------------------------------------------------------------------------------------- 7. bad input

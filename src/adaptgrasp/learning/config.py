@@ -73,9 +73,9 @@ class TaskOptions:
     """`TaskConfig.max_displacement` (m): the TCP displacement of a full-scale action. 0.02 is the benchmark; smaller
     makes a mm-scale correction a larger action, relative to SAC's sampling noise, at the cost of a slower approach."""
     close_radius: float = 0.0
-    """`TaskConfig.close_radius` (m): a grasp primitive, not the benchmark (0: off). Until the first hold the jaws
-    close only while the object's centre is within this distance of the TCP along the fingers' width, so no grasp
-    starts off centre there, where the policy's slips are."""
+    """`TaskConfig.close_radius` (m): a grasp primitive, not the benchmark (0: off). Until a pad touches the object
+    the jaws close only while the object's centre is within this distance of the TCP along the fingers' width, so no
+    grasp starts off centre there, where the policy's slips were."""
 
     def __post_init__(self):
         if self.setpoint_error and not self.proprioception:
