@@ -124,6 +124,19 @@ def test_grasp_precision_reward_names_its_arm_and_reaches_the_task():
         TaskOptions(grasp_precision_reward=11.0)
 
 
+def test_approach_penalties_name_their_arm_and_reach_the_task():
+    config = TrainConfig(task=TaskOptions(touch_penalty=0.5, closing_descent_penalty=1.0))
+    assert config.label == "latent_env (touch penalty 0.5, closing descent penalty 1)"
+    weights = config.task.task_config().reward_weights
+    assert (weights.touch_penalty, weights.closing_descent_penalty) == (0.5, 1.0)
+    assert TrainConfig.from_dict(config.to_dict()).task.touch_penalty == 0.5  # saved with the run
+    default = TrainConfig.from_dict(TrainConfig().to_dict() | {"task": {}}).task.task_config().reward_weights
+    assert (default.touch_penalty, default.closing_descent_penalty) == (0.0, 0.0)  # runs saved before: off
+    for name in ("touch_penalty", "closing_descent_penalty"):
+        with pytest.raises(ValueError, match=rf"task.{name} must lie in \[0, 10\]"):
+            TaskOptions(**{name: -1.0})
+
+
 def test_scaled_context_multiplies_only_the_e_block():
     from adaptgrasp.learning.context import ScaledContext
 

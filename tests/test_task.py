@@ -29,7 +29,7 @@ ENV_ID = "adaptgrasp/GraspLift-v0"
 INFO_KEYS = {"success", "is_success", "is_grasped", "lift_height", "failure", "physics", "e", "e_saturated",
              "object_id", "gripper_id"}
 RESET_KEYS = INFO_KEYS | {"q0", "gripper_params"}
-TERM_NAMES = {"reach", "precision", "grasp_precision", "grasp", "lift", "success"}
+TERM_NAMES = {"reach", "precision", "grasp_precision", "grasp", "lift", "success", "touch", "closing_descent"}
 
 
 @pytest.fixture
@@ -326,6 +326,41 @@ def test_dense_reward_is_the_weighted_sum(make_env, fill_horizon, fill_discount)
             remaining = env.config.horizon - t
             expected += (0.5 + 0.25 + 0.75 + 1.5 + 3.0) * sum(fill_discount ** k for k in range(1, remaining + 1))
         assert reward == pytest.approx(expected, rel=1e-9, abs=1e-12)
+
+
+def test_touch_and_closing_descent_penalties_are_subtracted_per_step(make_env):
+    """The oracle, made to keep descending at full speed while its jaws close (seed 10 also bumps the object with one
+    pad before the hold): each penalty term reads what it names, and the reward subtracts them with their weights."""
+    weights = RewardWeights(touch_penalty=0.5, closing_descent_penalty=2.0)
+    env = make_env(snapshot=False, randomize_physics=False, reward_weights=weights)
+    controller = ScriptedController("fixed")
+    env.reset(seed=10)
+    controller.reset(env)
+    rows, held, done = [], False, False
+    while not done:
+        action = controller.act(env).copy()
+        if action[3] > 0 and not held:
+            action[2] = -1.0  # closing while still descending
+        _, reward, terminated, truncated, info = env.step(action)
+        held, done = info["is_grasped"], terminated or truncated
+        rows.append((action, reward, info["reward_terms"], held, any(env._pads_touching())))
+    assert info["success"]
+    for action, reward, terms, held, pads in rows:
+        assert terms["touch"] == float(pads and not held)
+        assert terms["closing_descent"] in ((0.0,) if held or action[3] <= 0 else (0.0, 1.0))
+        expected = (terms["reach"] + terms["grasp"] + 2.0 * terms["lift"] + 10.0 * terms["success"]
+                    - 0.5 * terms["touch"] - 2.0 * terms["closing_descent"])
+        if terms["success"]:
+            expected += 4.0 * (env.config.horizon - len(rows))  # the fill: penalties are 0 at the per-step maximum
+        assert reward == pytest.approx(expected, rel=1e-9, abs=1e-12)
+    assert sum(r[2]["touch"] for r in rows) >= 2 and sum(r[2]["closing_descent"] for r in rows) >= 2
+
+
+@pytest.mark.parametrize("name", ["touch_penalty", "closing_descent_penalty"])
+def test_a_negative_or_non_finite_penalty_is_refused(name):
+    for value in (-0.5, math.inf):
+        with pytest.raises(ValueError, match=rf"reward_weights.{name} must be finite and >= 0"):
+            TaskConfig(reward_weights=RewardWeights(**{name: value}))
 
 
 @pytest.mark.parametrize("discount", [0.0, -0.5, 1.5])

@@ -65,6 +65,12 @@ class TaskOptions:
     """`RewardWeights.grasp_precision`: the same sharp term paid only while the object is held, so a centred grasp
     earns more than an off-centre one but hovering at the centre earns nothing extra (it did with precision_reward,
     whose policies stalled beside the object). 0: off."""
+    touch_penalty: float = 0.0
+    """`RewardWeights.touch_penalty`: subtracted per step while a pad touches the object that is not held (one-pad
+    bumps, which push or tip the object before the hold). 0: off."""
+    closing_descent_penalty: float = 0.0
+    """`RewardWeights.closing_descent_penalty`: subtracted x max(0, -a_z) per step while the jaws close on an object
+    not yet held (closing while still descending). 0: off."""
     grip_force_scale: float = 1.0
     """A what-if on the task's slip physics, not the benchmark: scales both ends of the grippers' force-limit range
     (`GripperRanges.grip_force`, 2.5-5 N), so each gripper id keeps its draw and its normalized descriptor x_G.
@@ -90,7 +96,7 @@ class TaskOptions:
             raise ValueError(f"task.max_displacement must lie in [0.002, 0.1] m, got {self.max_displacement!r}")
         if not (isinstance(self.close_radius, (int, float)) and 0 <= self.close_radius <= 0.05):
             raise ValueError(f"task.close_radius must lie in [0, 0.05] m (0: off), got {self.close_radius!r}")
-        for name in ("precision_reward", "grasp_precision_reward"):
+        for name in ("precision_reward", "grasp_precision_reward", "touch_penalty", "closing_descent_penalty"):
             weight = getattr(self, name)
             if not (isinstance(weight, (int, float)) and 0 <= weight <= 10):
                 raise ValueError(f"task.{name} must lie in [0, 10], got {weight!r}")
@@ -107,7 +113,9 @@ class TaskOptions:
                           max_displacement=float(self.max_displacement), close_radius=float(self.close_radius),
                           reward_weights=RewardWeights(fill_discount=float(self.fill_discount or 1.0),
                                                        precision=float(self.precision_reward),
-                                                       grasp_precision=float(self.grasp_precision_reward)))
+                                                       grasp_precision=float(self.grasp_precision_reward),
+                                                       touch_penalty=float(self.touch_penalty),
+                                                       closing_descent_penalty=float(self.closing_descent_penalty)))
 
 
 @dataclass(frozen=True)
@@ -258,6 +266,8 @@ class TrainConfig:
             ([f"{self.n_steps}-step returns"] if self.n_steps != 1 else []) + \
             ([f"precision reward {self.task.precision_reward:g}"] if self.task.precision_reward else []) + \
             ([f"grasp precision reward {w:g}"] if (w := self.task.grasp_precision_reward) else []) + \
+            ([f"touch penalty {w:g}"] if (w := self.task.touch_penalty) else []) + \
+            ([f"closing descent penalty {w:g}"] if (w := self.task.closing_descent_penalty) else []) + \
             ([f"grip force x{f:g}"] if (f := self.task.grip_force_scale) != 1.0 else []) + \
             ([f"max displacement {1000 * d:g} mm"] if (d := self.task.max_displacement) != 0.02 else []) + \
             ([f"close radius {1000 * r:g} mm"] if (r := self.task.close_radius) else [])

@@ -42,7 +42,8 @@ Action (Box [-1, 1]^4, or ^5 with action_mode="pos_yaw")
 Reward
     dense: sum of `RewardWeights` x terms, each raw term in `info["reward_terms"]`: reach = 1 - tanh(10 |p|),
     precision = 1 - tanh(50 |p|) (weight 0 by default), grasp_precision = held x (1 - tanh(50 |p|)) (weight 0 by
-    default), grasp = held, lift = held x min(lift / lift_height, 1),
+    default), grasp = held, lift = held x min(lift / lift_height, 1), touch = a pad on the object not held and
+    closing_descent = max(0, -a_z) while the jaws close on an object not held (both subtracted, weight 0 by default),
     success = 1 on the success step (plus, with `RewardWeights.fill_horizon`, the per-step maximum for each remaining
     step, weighted by `fill_discount`^k).
     sparse: the success term.
@@ -102,6 +103,13 @@ class RewardWeights:
     `precision` pays too. 0 (the default): off."""
     grasp: float = 1.0
     """1 while both pads hold the object."""
+    touch_penalty: float = 0.0
+    """Subtracted per step while a pad touches the object that is not held: one-pad bumps before the hold, which
+    push or tip the object (bumps of 3+ steps slip 21-23 % of the time; slip_anatomy_grip_force_125_300k.json).
+    0 (the default): off."""
+    closing_descent_penalty: float = 0.0
+    """Subtracted x max(0, -a_z) per step while the jaws close on an object not yet held: closing while still
+    descending (the x1.25 policies' z command up to the hold is -0.47, the oracle's -0.09). 0 (the default): off."""
     lift: float = 2.0
     """Held x fraction of the lift height reached."""
     success: float = 10.0
@@ -251,6 +259,10 @@ class TaskConfig:
         for name in ("reach", "precision", "grasp_precision", "grasp", "lift", "success"):
             if not math.isfinite(getattr(self.reward_weights, name)):
                 raise ValueError(f"reward_weights.{name} must be finite")
+        for name in ("touch_penalty", "closing_descent_penalty"):
+            if not (math.isfinite(getattr(self.reward_weights, name)) and getattr(self.reward_weights, name) >= 0):
+                raise ValueError(f"reward_weights.{name} must be finite and >= 0 (it is subtracted), "
+                                 f"got {getattr(self.reward_weights, name)}")
         discount = self.reward_weights.fill_discount
         if not 0 < discount <= 1:
             raise ValueError(f"reward_weights.fill_discount must lie in (0, 1], got {discount}")
@@ -517,6 +529,7 @@ class GraspLiftEnv(gym.Env):
                 finger_goal = 0.0  # off centre along the width: the primitive keeps the jaws open
         finger_step = FINGER_SPEED * CONTROL_DT / INTERPOLATION_CHUNKS
         finger = self._finger_setpoint
+        descent_while_closing = max(0.0, -act[2]) if finger_goal > finger else 0.0
         ctrl = data.ctrl
         expected_time = data.time + SUBSTEPS * TIMESTEP
         for k in range(1, INTERPOLATION_CHUNKS + 1):
@@ -535,12 +548,13 @@ class GraspLiftEnv(gym.Env):
         if unstable:  # MuJoCo's automatic reset state means nothing: report the last finite observation
             state["p"] = self._last_p
         self._last_p = state["p"]
-        terms = self._reward_terms(state)
+        terms = self._reward_terms(state, descent_while_closing)
         if cfg.reward_mode == "dense":
             w = cfg.reward_weights
             reward = (w.reach * terms["reach"] + w.precision * terms["precision"]
                       + w.grasp_precision * terms["grasp_precision"] + w.grasp * terms["grasp"]
-                      + w.lift * terms["lift"] + w.success * terms["success"])
+                      + w.lift * terms["lift"] + w.success * terms["success"]
+                      - w.touch_penalty * terms["touch"] - w.closing_descent_penalty * terms["closing_descent"])
             if terms["success"] and w.fill_horizon:
                 per_step_max = w.reach + w.precision + w.grasp_precision + w.grasp + w.lift
                 reward += per_step_max * _fill_steps(cfg.horizon - self._steps, w.fill_discount)
@@ -618,9 +632,10 @@ class GraspLiftEnv(gym.Env):
         }
         return state
 
-    def _reward_terms(self, state: dict) -> dict[str, float]:
+    def _reward_terms(self, state: dict, descent_while_closing: float) -> dict[str, float]:
         distance = math.sqrt(float(state["p"] @ state["p"]))
         held = float(state["grasped"])
+        free = 1.0 - held
         precision = 1.0 - math.tanh(50.0 * distance)
         return {
             "reach": 1.0 - math.tanh(10.0 * distance),
@@ -629,6 +644,8 @@ class GraspLiftEnv(gym.Env):
             "grasp": held,
             "lift": held * min(max(state["lift"] / self.config.lift_height, 0.0), 1.0),
             "success": float(state["success"]),
+            "touch": free * float(any(state["pads"])),
+            "closing_descent": free * descent_while_closing,
         }
 
     def _observation(self, state: dict) -> dict[str, np.ndarray]:
