@@ -518,8 +518,9 @@ def test_sac_learns_the_easy_state_task(tmp_path):
     evaluation seeds (it learns to reach and close; lifting to success takes longer: see the learning issue's notes).
     Plain SAC, no oracle episodes (with the default 200 of them a 12k-step budget measured a return of 12.7, short of
     the bar: they pay off on the randomized task, over longer runs), and a learning rate of 1e-3 to halve the budget:
-    at 6k steps it measured returns of 37.1 / 33.8 / 27.5 on seeds 0 / 1 / 2 against a bar of 16.0 (chance 5.3),
-    where 3e-4 measured 22.0 on seed 0 (and 38.7 at 12k, in 2.3x the time)."""
+    at 6k steps it measured returns of 54.8 / 39.4 / 35.6 on seeds 0 / 1 / 2 against a bar of 16.0 (chance 5.3),
+    with the state vector's lengths in decimetres (37.1 / 33.8 / 27.5 while they were in metres, where 3e-4 measured
+    22.0 on seed 0, and 38.7 at 12k in 2.3x the time)."""
     from adaptgrasp.learning.train import evaluate
     from adaptgrasp.learning.variants import make_variant_env
 

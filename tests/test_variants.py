@@ -157,6 +157,16 @@ def test_state_variant_is_privileged_and_sized():
     assert trace.shape[1] == StateObservation.SIZE and np.all(np.isfinite(trace))
     static = slice(7, 7 + 3 + 1 + 6 + 8)  # extents, mass, gripper, e
     assert np.ptp(trace[:, static], axis=0).max() == 0
+    # Lengths in decimetres, as every other variant's p_t: the displacement, gap and TCP height, and the velocity as
+    # the displacement's change per control step.
+    inner = env.unwrapped
+    obs, _ = env.reset(seed=1)
+    tcp = inner.data.qpos[inner.handles.arm_qpos[:3]]
+    assert np.allclose(obs[:3], P_SCALE * (inner.data.xpos[inner.handles.target_body] - tcp), atol=1e-5)
+    gap = inner.gripper.max_aperture - inner.data.qpos[inner._finger_slice].sum()
+    assert np.allclose(obs[25:27], P_SCALE * np.array([gap, tcp[2]]), atol=1e-5)
+    after, *_ = env.step(np.array([0.5, 0.0, -0.5, -1.0]))
+    assert np.allclose(after[-3:], after[:3] - obs[:3], atol=1e-6) and np.abs(after[-3:]).max() > 0.05
     env.close()
 
 

@@ -5,9 +5,10 @@
 - `latent_env` (32 + d_p + 8): [z_0 || p_t || e], z_0 from the encoder trained with e injected (Eq. obs_latent_env);
 - `visual`:    {"image": the first RGB-D snapshot, uint8 (4, S, S), "p": p_t} (Eq. obs_visual); the CNN that turns
   the image into v_0 lives in the policy (`adaptgrasp.learning.visual`) and is trained through the RL losses;
-- `state`      (29): the privileged reference, [p_t || object orientation (4) || object extents (3) || nominal mass
-  || gripper parameters (6) || e || finger gap, TCP height || object - TCP velocity (3)]: what the latent code
-  should ideally carry.
+- `state`      (30, 33 with the set-point error): the privileged reference, [object - TCP || object orientation (4)
+  || object extents (3) || nominal mass || gripper parameters (6) || e || finger gap, TCP height (|| set-point error)
+  || object - TCP velocity (3, per control step)], lengths in decimetres like p_t: what the latent code should
+  ideally carry.
 
 p_t is the only part of every vector that the variant lets change within an episode. It is the object - TCP
 displacement (d_p = 3: 35 / 43-D, the paper's example), with proprioception (d_p = 5: 37 / 45-D) also the finger gap
@@ -155,10 +156,13 @@ class StateObservation(gym.Wrapper):
         env = self.env.unwrapped
         quat = np.array(env.data.xquat[env.handles.target_body])
         quat = quat if quat[0] >= 0 else -quat
-        velocity = (obs["p"] - self._previous_p) / 0.05
-        self._previous_p = obs["p"].copy()
-        return np.concatenate([obs["p"], quat, self._static, obs["e"], obs["proprio"],
-                               0.1 * velocity]).astype(np.float32)
+        # Decimetres, as the other variants' p_t (execution_state): in metres the displacement, gap and height that
+        # decide a grasp are ~10x smaller than every other input, and SAC did not learn from them (0 of the last
+        # 100 training episodes at 24k steps, where latent_env had 0.25). The velocity is per control step.
+        p_t = execution_state(obs)
+        velocity = p_t[:3] - self._previous_p
+        self._previous_p = p_t[:3].copy()
+        return np.concatenate([p_t[:3], quat, self._static, obs["e"], p_t[3:], velocity]).astype(np.float32)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -169,7 +173,7 @@ class StateObservation(gym.Wrapper):
             [2 * (env.target.nominal_mass - mass_low) / (mass_high - mass_low) - 1],
             info["gripper_params"],
         ])
-        self._previous_p = obs["p"].copy()
+        self._previous_p = execution_state(obs)[:3]
         return self._observe(obs), info
 
     def step(self, action):
