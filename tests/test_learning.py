@@ -49,9 +49,29 @@ def test_visual_variant_refuses_n_step_returns():
         TrainConfig(variant="visual", n_steps=3)
 
 
-def test_e_scale_is_for_latent_env_only():
-    with pytest.raises(ValueError, match="e_scale 0.25 is for the latent_env variant only"):
-        TrainConfig(variant="latent", e_scale=0.25)
+def test_e_scale_is_for_the_variants_that_observe_e():
+    for variant in ("latent", "visual"):
+        with pytest.raises(ValueError, match="e_scale 0.25 is for the latent_env and state variants only"):
+            TrainConfig(variant=variant, e_scale=0.25)
+    assert TrainConfig(variant="state", e_scale=0.25).label == "state (e_scale 0.25)"
+
+
+def test_state_variant_scales_e_where_its_vector_holds_it():
+    from adaptgrasp.learning.context import ScaledContext
+    from adaptgrasp.learning.train import build_model, make_vec_env
+    from adaptgrasp.learning.variants import StateObservation
+
+    config = TrainConfig(variant="state", e_scale=0.25, **TINY)
+    env = make_vec_env(config, seed=0, n_envs=1, subprocess=False)
+    try:
+        extractor = build_model(config, env).policy.actor.features_extractor
+        size = env.observation_space.shape[0]
+    finally:
+        env.close()
+    assert isinstance(extractor, ScaledContext) and size in (StateObservation.SIZE, StateObservation.SIZE + 3)
+    expected = torch.ones(size)
+    expected[StateObservation.E_START:StateObservation.E_START + 8] = 0.25
+    assert torch.equal(extractor.scale, expected)
 
 
 def test_e_inputs_critic_is_for_latent_env_only_and_names_its_arm():
@@ -148,6 +168,11 @@ def test_scaled_context_multiplies_only_the_e_block():
     assert torch.equal(out[:, 37:], 0.25 * obs[:, 37:])
     with pytest.raises(ValueError, match="e_dims"):
         ScaledContext(spaces.Box(-1, 1, (4,), np.float32), e_dims=5)
+    middle = ScaledContext(spaces.Box(-np.inf, np.inf, (45,), np.float32), e_dims=8, e_scale=0.5, e_start=10)
+    assert torch.equal(middle(obs)[:, 10:18], 0.5 * obs[:, 10:18])
+    assert torch.equal(middle(obs)[:, :10], obs[:, :10]) and torch.equal(middle(obs)[:, 18:], obs[:, 18:])
+    with pytest.raises(ValueError, match=r"e_start must lie in \[0, 37\]"):
+        ScaledContext(spaces.Box(-np.inf, np.inf, (45,), np.float32), e_dims=8, e_start=38)
 
 
 def test_latent_variant_without_grammar_fails_before_any_work(tmp_path):

@@ -160,7 +160,9 @@ def test_state_variant_is_privileged_and_sized():
     # Lengths in decimetres, as every other variant's p_t: the displacement, gap and TCP height, and the velocity as
     # the displacement's change per control step.
     inner = env.unwrapped
-    obs, _ = env.reset(seed=1)
+    obs, info = env.reset(seed=1)
+    # e where TrainConfig.e_scale scales it (adaptgrasp.learning.context.ScaledContext's e_start)
+    assert np.allclose(obs[StateObservation.E_START:StateObservation.E_START + 8], info["e"])
     tcp = inner.data.qpos[inner.handles.arm_qpos[:3]]
     assert np.allclose(obs[:3], P_SCALE * (inner.data.xpos[inner.handles.target_body] - tcp), atol=1e-5)
     gap = inner.gripper.max_aperture - inner.data.qpos[inner._finger_slice].sum()

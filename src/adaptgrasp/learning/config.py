@@ -159,12 +159,13 @@ class TrainConfig:
     """Which grammar artifact encodes z_0 for latent_env: 'own' (its fusion model saw e, Eq. obs_latent_env) or
     'latent' (the e-free one: an ablation that separates e in the observation from e in the encoder)."""
     e_scale: float | None = None
-    """Factor on e at the networks' input (latent_env only; `adaptgrasp.learning.context`); None: the variant's
-    default, E_SCALE = 0.25 for latent_env (1 elsewhere). Below 1 lets SAC start from a network that leans on z_0
-    and p_t and grow its use of e as the losses ask: at 100k steps over 3 seeds, 0.25 lifts latent_env from 0.50 to
-    0.74 rolling success at 40k and to latent's level on every evaluation shift but the slippery-heavy corner. 1 is
-    the paper's plain input (the default before this option, so runs saved without it read as 1). The observation
-    itself (what evaluation shifts and records) keeps e unscaled."""
+    """Factor on e at the networks' input (latent_env and state, the variants whose observation holds e;
+    `adaptgrasp.learning.context`); None: the variant's default, E_SCALE = 0.25 for latent_env (1 elsewhere).
+    Below 1 lets SAC start from a network that leans on z_0 and p_t and grow its use of e as the losses ask: at 100k
+    steps over 3 seeds, 0.25 lifts latent_env from 0.50 to 0.74 rolling success at 40k and to latent's level on
+    every evaluation shift but the slippery-heavy corner. 1 is the paper's plain input (the default before this
+    option, so runs saved without it read as 1). The observation itself (what evaluation shifts and records) keeps
+    e unscaled."""
     e_inputs: Literal["both", "critic", "gated"] = "both"
     """How the latent_env networks read the e block: 'both' (actor and critics, Eq. obs_latent_env), 'critic' (the
     actor sees it multiplied by 0 and acts on [z_0 || p_t]; an asymmetric ablation,
@@ -211,9 +212,9 @@ class TrainConfig:
             object.__setattr__(self, "e_scale", E_SCALE if self.variant == "latent_env" else 1.0)
         if not (0 < self.e_scale <= 10):
             raise ValueError(f"train.e_scale must lie in (0, 10], got {self.e_scale}")
-        if self.e_scale != 1.0 and self.variant != "latent_env":
-            raise ValueError(f"train.e_scale {self.e_scale} is for the latent_env variant only (the others have no e "
-                             "block at the end of their observation)")
+        if self.e_scale != 1.0 and self.variant not in ("latent_env", "state"):
+            raise ValueError(f"train.e_scale {self.e_scale} is for the latent_env and state variants only (the others "
+                             "have no e in their observation)")
         if self.n_steps > 20:
             raise ValueError(f"train.n_steps must lie in [1, 20], got {self.n_steps}")
         if self.n_steps > 1 and self.variant == "visual":

@@ -29,16 +29,22 @@ from stable_baselines3.sac.policies import Actor, SACPolicy
 
 
 class ScaledContext(BaseFeaturesExtractor):
-    """obs.flatten() with its last `e_dims` entries multiplied by `e_scale` (a fixed buffer, saved with the policy)."""
+    """obs.flatten() with its e block, `e_dims` entries from `e_start` (None: the last ones), multiplied by `e_scale`
+    (a fixed buffer, saved with the policy). The state variant's e sits mid-vector (StateObservation.E_START)."""
 
-    def __init__(self, observation_space: spaces.Box, e_dims: int = 8, e_scale: float = 1.0):
+    def __init__(self, observation_space: spaces.Box, e_dims: int = 8, e_scale: float = 1.0,
+                 e_start: int | None = None):
         size = get_flattened_obs_dim(observation_space)
         if not 0 < e_dims <= size:
             raise ValueError(f"e_dims must lie in [1, {size}], got {e_dims}")
+        start = size - e_dims if e_start is None else e_start
+        if not 0 <= start <= size - e_dims:
+            raise ValueError(f"e_start must lie in [0, {size - e_dims}] for {e_dims} e entries of {size}, "
+                             f"got {e_start}")
         super().__init__(observation_space, size)
         self.e_dims = e_dims
         scale = torch.ones(size)
-        scale[size - e_dims:] = e_scale
+        scale[start:start + e_dims] = e_scale
         self.register_buffer("scale", scale)
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:

@@ -79,8 +79,12 @@ def build_model(config: TrainConfig, env):
         from adaptgrasp.learning.context import CriticOnlyContextPolicy, GatedContextPolicy, ScaledContext
         from adaptgrasp.sim.physics import PARAM_NAMES
 
-        policy_kwargs.update(features_extractor_class=ScaledContext,
-                             features_extractor_kwargs={"e_dims": len(PARAM_NAMES), "e_scale": config.e_scale})
+        e_block = {"e_dims": len(PARAM_NAMES), "e_scale": config.e_scale}
+        if config.variant == "state":
+            from adaptgrasp.learning.variants import StateObservation
+
+            e_block["e_start"] = StateObservation.E_START
+        policy_kwargs.update(features_extractor_class=ScaledContext, features_extractor_kwargs=e_block)
         policy = {"both": policy, "critic": CriticOnlyContextPolicy, "gated": GatedContextPolicy}[config.e_inputs]
     return learner(policy, env,
                learning_rate=config.learning_rate, buffer_size=config.buffer_size,

@@ -142,6 +142,8 @@ class StateObservation(gym.Wrapper):
 
     SIZE = 3 + 4 + 3 + 1 + 6 + 8 + 2 + 3
     """With TaskConfig.setpoint_error, 3 more (the tracking error, in proprio)."""
+    E_START = 3 + 4 + 3 + 1 + 6
+    """Where e's 8 entries start (TrainConfig.e_scale scales them there)."""
 
     def __init__(self, env: GraspLiftEnv):
         super().__init__(env)
