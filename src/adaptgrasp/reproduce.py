@@ -14,7 +14,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from adaptgrasp.learning.config import VARIANTS, TrainConfig
+from adaptgrasp.learning.config import VARIANTS, TaskOptions, TrainConfig
 
 
 @dataclass(frozen=True)
@@ -54,6 +54,18 @@ PRESETS = {
                     "the measured ~51 steps/s each, ~1.7 h for the six, plus ~26 min for the grammar fit when it is "
                     "missing: ~2.1 h here, estimated); visual only on request (--variants visual): its CNN makes an "
                     "update ~11x dearer (238 ms with SnapshotSAC), ~3.5 h for 100k steps on this CPU (estimated)",
+    ),
+    "targets": Preset(
+        variants=("latent_env",), seeds=(0, 1, 2),
+        steps={v: 300_000 for v in VARIANTS},
+        train={"task": TaskOptions(grip_force_scale=1.25, grasp_precision_reward=2.0, touch_penalty=0.5,
+                                   closing_descent_penalty=1.0)},
+        grammar=None,
+        description="the arm that meets issue 4's sustained-0.95 target (W 50k, 3/3 seeds, median 228k steps; "
+                    "benchmarks/results/learning_stacked_terms_grip_force_125_300k.json): latent_env x 3 seeds at "
+                    "300k under the grip-force what-if x1.25 with --grasp-precision-reward 2 --touch-penalty 0.5 "
+                    "--closing-descent-penalty 1.0; x1.25 changes the benchmark (a SPEC decision). ~2.3 h for the "
+                    "first pair side by side (~65 steps/s each) and ~1 h for the third seed on the AMD EPYC",
     ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
