@@ -64,8 +64,9 @@ PRESETS = {
         description="the arm that meets issue 4's sustained-0.95 target (W 50k, 3/3 seeds, median 228k steps; "
                     "benchmarks/results/learning_stacked_terms_grip_force_125_300k.json): latent_env x 3 seeds at "
                     "300k under the grip-force what-if x1.25 with --grasp-precision-reward 2 --touch-penalty 0.5 "
-                    "--closing-descent-penalty 1.0; x1.25 changes the benchmark (a SPEC decision). ~2.3 h for the "
-                    "first pair side by side (~65 steps/s each) and ~1 h for the third seed on the AMD EPYC",
+                    "--closing-descent-penalty 1.0; x1.25 changes the benchmark (a SPEC decision). ~2.3 h on the AMD "
+                    "EPYC: 79 min measured for a pair side by side (63 steps/s each), ~1 h estimated for the third "
+                    "seed alone, plus ~20 min for the grammar fit when it is missing",
     ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
