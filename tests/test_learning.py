@@ -38,6 +38,9 @@ def _rows(path):
     ("e_scale", float("nan"), "e_scale"),
     ("e_inputs", "actor", "e_inputs"),
     ("e_inputs", "gate", "'both', 'critic' or 'gated'"),
+    ("learning_rate_final", 1e-3, r"learning_rate_final must lie in \(0, learning_rate = 0.0003\]"),
+    ("learning_rate_final", 0.0, "learning_rate_final"),
+    ("lr_decay_from", 10_000, "lr_decay_from needs train.learning_rate_final"),
 ])
 def test_bad_training_config_names_the_field(field, value, match):
     with pytest.raises(ValueError, match=match):
@@ -243,6 +246,39 @@ def test_n_step_run_keeps_its_returns_and_entropy_target_across_resume(tmp_path)
     resumed = restore(latest_checkpoint(out))
     assert resumed.num_timesteps == 600 and isinstance(resumed.replay_buffer, NStepReplayBuffer)
     assert resumed.target_entropy == -8.0
+
+
+def test_lr_decay_start_must_lie_before_the_end():
+    with pytest.raises(ValueError, match=r"lr_decay_from must lie in \[0, total_steps = 1000\), got 1000"):
+        TrainConfig(total_steps=1000, learning_rate_final=3e-5, lr_decay_from=1000)
+
+
+def test_linear_decay_holds_then_falls_to_its_final_rate():
+    from adaptgrasp.learning.train import LinearDecay
+
+    decay = LinearDecay(3e-4, 3e-5, decay_from=100_000, total_steps=300_000)
+    at = lambda step: decay(1 - step / 300_000)  # noqa: E731  (SB3 passes the progress remaining)
+    assert at(0) == pytest.approx(3e-4) and at(100_000) == pytest.approx(3e-4)
+    assert at(200_000) == pytest.approx(1.65e-4) and at(300_000) == pytest.approx(3e-5)
+    config = TrainConfig(learning_rate_final=3e-5, lr_decay_from=100_000)
+    assert config.label == "latent_env (lr to 3e-05 from 100k)"
+    assert TrainConfig.from_dict(config.to_dict()).learning_rate_final == 3e-5
+    assert TrainConfig.from_dict({"variant": "latent"}).learning_rate_final is None  # runs saved before: constant
+
+
+def test_decayed_learning_rate_reaches_the_optimizers_and_follows_an_extended_run(tmp_path):
+    out = tmp_path / "run"
+    options = dict(variant="state", learning_rate_final=1e-4, lr_decay_from=200, **TINY)
+    train(out, TrainConfig(total_steps=300, **options), progress=False)
+    model = restore(latest_checkpoint(out))
+    # the last update ran at step 300 (progress remaining 0): the final rate, in all three optimizers
+    optimizers = (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer)
+    assert [o.param_groups[0]["lr"] for o in optimizers] == pytest.approx([1e-4] * 3)
+    train(out, TrainConfig(total_steps=600, **options), resume=True, progress=False)
+    resumed = restore(latest_checkpoint(out))
+    assert resumed.critic.optimizer.param_groups[0]["lr"] == pytest.approx(1e-4)
+    # extended to 600, the decay spans 200-600: halfway at 400 (the saved 300-step schedule had ended there)
+    assert resumed.lr_schedule(1 - 400 / 600) == pytest.approx(2e-4)
 
 
 def test_loaded_policy_gives_identical_deterministic_actions(tmp_path):

@@ -136,6 +136,11 @@ class TrainConfig:
     gradient_steps: int = 4
     """SAC updates per vectorized step (update-to-data ratio gradient_steps / n_envs)."""
     learning_rate: float = 3e-4
+    learning_rate_final: float | None = None
+    """With lr_decay_from: the learning rate (actor, critics, entropy coefficient) falls linearly from learning_rate
+    at step lr_decay_from to this at total_steps; None: constant, as in the paper."""
+    lr_decay_from: int = 0
+    """The environment step where the learning-rate decay to learning_rate_final starts."""
     batch_size: int = 256
     buffer_size: int = 500_000
     learning_starts: int = 1_000
@@ -192,8 +197,8 @@ class TrainConfig:
             raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
         require_ints("train", self, {"seed": 0, "total_steps": 1, "n_envs": 1, "gradient_steps": 1, "batch_size": 1,
                                      "buffer_size": 1, "learning_starts": 0, "demo_episodes": 0, "visual_features": 1,
-                                     "image_shift": 0, "eval_every": 1, "eval_episodes": 1, "checkpoint_every": 1,
-                                     "n_steps": 1})
+                                     "image_shift": 0, "lr_decay_from": 0, "eval_every": 1, "eval_episodes": 1,
+                                     "checkpoint_every": 1, "n_steps": 1})
         if self.z_encoder not in ("own", "latent"):
             raise ValueError(f"train.z_encoder must be 'own' or 'latent', got {self.z_encoder!r}")
         if self.z_encoder != "own" and self.variant != "latent_env":
@@ -232,6 +237,15 @@ class TrainConfig:
             raise ValueError(f"train.n_envs must lie in [1, 64], got {self.n_envs}")
         if not (0 < self.learning_rate <= 1):
             raise ValueError(f"train.learning_rate must lie in (0, 1], got {self.learning_rate}")
+        if self.learning_rate_final is None:
+            if self.lr_decay_from:
+                raise ValueError("train.lr_decay_from needs train.learning_rate_final (the rate the decay ends at)")
+        elif not (0 < self.learning_rate_final <= self.learning_rate):
+            raise ValueError(f"train.learning_rate_final must lie in (0, learning_rate = {self.learning_rate:g}], "
+                             f"got {self.learning_rate_final}")
+        if not (0 <= self.lr_decay_from < self.total_steps):
+            raise ValueError(f"train.lr_decay_from must lie in [0, total_steps = {self.total_steps}), "
+                             f"got {self.lr_decay_from}")
         if not (0 < self.gamma < 1) or not (0 < self.tau <= 1):
             raise ValueError(f"train.gamma must lie in (0, 1) and train.tau in (0, 1], got {self.gamma}, {self.tau}")
         if not self.net_arch or any(w < 1 for w in self.net_arch):
@@ -264,6 +278,7 @@ class TrainConfig:
             ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + fill_option + \
             ([f"UTD {utd:g}"] if (utd := self.gradient_steps / self.n_envs) != DEFAULT_UTD else []) + \
             ([f"target entropy {self.target_entropy:g}"] if self.target_entropy != -1.0 else []) + \
+            ([f"lr to {f:g} from {self.lr_decay_from / 1000:g}k"] if (f := self.learning_rate_final) else []) + \
             ([f"{self.n_steps}-step returns"] if self.n_steps != 1 else []) + \
             ([f"precision reward {self.task.precision_reward:g}"] if self.task.precision_reward else []) + \
             ([f"grasp precision reward {w:g}"] if (w := self.task.grasp_precision_reward) else []) + \

@@ -23,10 +23,12 @@ import json
 import os
 import shutil
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.utils import FloatSchedule
 
 from adaptgrasp.learning.config import TrainConfig
 from adaptgrasp.learning.heap import keep_freed_memory
@@ -60,6 +62,29 @@ def make_vec_env(config: TrainConfig, seed: int, n_envs: int | None = None, subp
     return VecMonitor(envs)
 
 
+@dataclass(frozen=True)
+class LinearDecay:
+    """SB3's learning-rate schedule for TrainConfig.learning_rate_final: SB3 passes the progress remaining,
+    1 - step / total_steps (its learn() is always called up to config.total_steps), read back here as the step."""
+
+    initial: float
+    final: float
+    decay_from: int
+    total_steps: int
+
+    def __call__(self, progress_remaining: float) -> float:
+        step = (1.0 - progress_remaining) * self.total_steps
+        done = min(1.0, max(0.0, (step - self.decay_from) / (self.total_steps - self.decay_from)))
+        return self.initial + done * (self.final - self.initial)
+
+
+def learning_rate_schedule(config: TrainConfig):
+    """The learning rate SB3 is given: the constant, or the decay of learning_rate_final."""
+    if config.learning_rate_final is None:
+        return config.learning_rate
+    return LinearDecay(config.learning_rate, config.learning_rate_final, config.lr_decay_from, config.total_steps)
+
+
 def build_model(config: TrainConfig, env):
     """The SAC learner of `config` (its logger is set by the caller)."""
     from stable_baselines3 import SAC
@@ -87,7 +112,7 @@ def build_model(config: TrainConfig, env):
         policy_kwargs.update(features_extractor_class=ScaledContext, features_extractor_kwargs=e_block)
         policy = {"both": policy, "critic": CriticOnlyContextPolicy, "gated": GatedContextPolicy}[config.e_inputs]
     return learner(policy, env,
-               learning_rate=config.learning_rate, buffer_size=config.buffer_size,
+               learning_rate=learning_rate_schedule(config), buffer_size=config.buffer_size,
                learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
                gamma=config.gamma, n_steps=config.n_steps, train_freq=1, gradient_steps=config.gradient_steps,
                ent_coef="auto", target_entropy=config.target_entropy * float(np.prod(env.action_space.shape)),
@@ -302,6 +327,10 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
     env = make_vec_env(config, env_seed)
     try:
         model = restore(checkpoint, env) if checkpoint is not None else build_model(config, env)
+        if checkpoint is not None and config.learning_rate_final is not None:
+            # the saved decay ends at the saved run's total_steps; one extended by --total-steps ends at its new one
+            model.learning_rate = learning_rate_schedule(config)  # what SB3 saves, and rebuilds lr_schedule from
+            model.lr_schedule = FloatSchedule(model.learning_rate)
         model.set_logger(_logger(out))
         if checkpoint is None and config.demo_episodes:
             _seed_replay(model, config, progress)
