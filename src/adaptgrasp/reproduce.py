@@ -59,12 +59,14 @@ PRESETS = {
         variants=("latent_env",), seeds=(0, 1, 2),
         steps={v: 300_000 for v in VARIANTS},
         train={"task": TaskOptions(grip_force_scale=1.25, grasp_precision_reward=2.0, touch_penalty=0.5,
-                                   closing_descent_penalty=1.0)},
+                                   closing_descent_penalty=1.0),
+               "learning_rate_final": 3e-5, "lr_decay_from": 100_000},
         grammar=None,
-        description="the arm that meets issue 4's sustained-0.95 target (W 50k, 3/3 seeds, median 228k steps; "
-                    "benchmarks/results/learning_stacked_terms_grip_force_125_300k.json): latent_env x 3 seeds at "
-                    "300k under the grip-force what-if x1.25 with --grasp-precision-reward 2 --touch-penalty 0.5 "
-                    "--closing-descent-penalty 1.0; x1.25 changes the benchmark (a SPEC decision). ~2.3 h on the AMD "
+        description="the arm that meets issue 4's sustained-0.95 target soonest (W 50k, 3/3 seeds, median 101k "
+                    "steps; benchmarks/results/learning_lr_decay_stacked_grip_force_125_300k.json): latent_env x 3 "
+                    "seeds at 300k under the grip-force what-if x1.25 with --grasp-precision-reward 2 --touch-penalty "
+                    "0.5 --closing-descent-penalty 1.0 and the learning rate decayed linearly from 3e-4 at 100k to "
+                    "3e-5 at 300k; x1.25 changes the benchmark (a SPEC decision). ~2.3 h on the AMD "
                     "EPYC: 79 min measured for a pair side by side (63 steps/s each), ~1 h estimated for the third "
                     "seed alone, plus ~20 min for the grammar fit when it is missing",
     ),
