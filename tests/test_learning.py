@@ -281,6 +281,16 @@ def test_decayed_learning_rate_reaches_the_optimizers_and_follows_an_extended_ru
     assert resumed.lr_schedule(1 - 400 / 600) == pytest.approx(2e-4)
 
 
+def test_a_seed_trains_the_same_run_twice(tmp_path):
+    # the README's paired forks rest on this: one torch thread, one machine, the same episodes and weights
+    config = TrainConfig(variant="state", total_steps=600, **TINY)
+    for name in ("a", "b"):
+        train(tmp_path / name, config, progress=False, threads=1)
+    assert _rows(tmp_path / "a" / "episodes.csv") == _rows(tmp_path / "b" / "episodes.csv")
+    a, b = (restore(latest_checkpoint(tmp_path / name)).policy.state_dict() for name in ("a", "b"))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_loaded_policy_gives_identical_deterministic_actions(tmp_path):
     out = tmp_path / "run"
     train(out, TrainConfig(variant="state", total_steps=300, **TINY), progress=False)
