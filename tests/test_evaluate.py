@@ -154,6 +154,18 @@ def test_evaluate_run_writes_records_and_never_overwrites(tmp_path, tiny_state_r
         evaluate_run(tmp_path, tmp_path / "other", EvalSpec(episodes=1), progress=False)
 
 
+def test_evaluation_sees_p_t_as_its_run_was_trained(tmp_path, tiny_state_run, monkeypatch):
+    from adaptgrasp.learning import variants
+
+    run = tmp_path / "run"
+    tiny_state_run(run, 200, p_transform="symlog")
+    seen, make = [], variants.make_variant_env
+    monkeypatch.setattr(variants, "make_variant_env",
+                        lambda *a, **k: seen.append(k.get("p_transform")) or make(*a, **k))
+    evaluate_run(run, tmp_path / "eval", EvalSpec(episodes=1), progress=False)
+    assert seen == ["symlog"]  # a policy fed millimetre-resolved p_t in training is never evaluated on decimetres
+
+
 def test_evaluate_run_at_a_chosen_policy_step(tmp_path, tiny_state_run):
     run = tmp_path / "run"
     tiny_state_run(run, 400)

@@ -41,6 +41,7 @@ def _rows(path):
     ("learning_rate_final", 1e-3, r"learning_rate_final must lie in \(0, learning_rate = 0.0003\]"),
     ("learning_rate_final", 0.0, "learning_rate_final"),
     ("lr_decay_from", 10_000, "lr_decay_from needs train.learning_rate_final"),
+    ("p_transform", "log", r"p_transform must be one of \['linear', 'symlog'\]"),
 ])
 def test_bad_training_config_names_the_field(field, value, match):
     with pytest.raises(ValueError, match=match):
@@ -90,6 +91,15 @@ def test_sac_settings_that_change_learning_name_their_arm():
     assert TrainConfig(variant="latent", target_entropy=-2).label == "latent (target entropy -2)"
     assert TrainConfig(n_steps=3, gradient_steps=2, n_envs=2).label == "latent_env (UTD 1, 3-step returns)"
     assert TrainConfig(variant="state", gradient_steps=1, n_envs=2).label == "state"  # the default ratio, 0.5
+
+
+def test_p_transform_names_its_arm_reaches_the_training_envs_and_old_runs_read_linear():
+    from adaptgrasp.learning.train import _env_kwargs
+
+    config = TrainConfig(variant="state", p_transform="symlog")
+    assert config.label == "state (p_t symlog)" and _env_kwargs(config)["p_transform"] == "symlog"
+    assert TrainConfig.from_dict(config.to_dict()).p_transform == "symlog"
+    assert TrainConfig.from_dict({"variant": "latent"}).p_transform == "linear"  # runs saved before the option
 
 
 def test_precision_reward_names_its_arm_and_reaches_the_task():

@@ -5,7 +5,9 @@ import pytest
 
 from adaptgrasp.learning.variants import (
     P_SCALE,
+    P_SYMLOG_UNIT,
     StateObservation,
+    execution_state,
     make_variant_env,
     snapshot_image,
 )
@@ -170,6 +172,38 @@ def test_state_variant_is_privileged_and_sized():
     after, *_ = env.step(np.array([0.5, 0.0, -0.5, -1.0]))
     assert np.allclose(after[-3:], after[:3] - obs[:3], atol=1e-6) and np.abs(after[-3:]).max() > 0.05
     env.close()
+
+
+def test_symlog_p_transform_resolves_millimetres_and_leaves_the_rest_of_p_t_linear():
+    obs = {"p": np.array([0.001, -0.003, 0.3]), "proprio": np.array([0.02, 0.1, 0.004, 0.0, -0.002])}
+    linear, symlog = execution_state(obs), execution_state(obs, "symlog")
+    assert np.allclose(linear, P_SCALE * np.concatenate([obs["p"], obs["proprio"]]))
+    # sign(p) ln(1 + |p| / 5 mm): 1 mm -> 0.182, -3 mm -> -0.470, 30 cm -> 4.111
+    assert np.allclose(symlog[:3], [np.log(1.2), -np.log(1.6), np.log(61.0)], atol=1e-6)
+    assert np.array_equal(symlog[3:], linear[3:])  # gap, height and set-point error stay in decimetres
+    assert P_SYMLOG_UNIT == 0.005
+    # monotone and odd, so it keeps every ordering and the sign of each axis
+    grid = np.linspace(-0.4, 0.4, 801)
+    values = [execution_state({"p": np.array([x, -x, 0.0])}, "symlog") for x in grid]
+    assert np.all(np.diff([v[0] for v in values]) > 0) and np.allclose([v[1] for v in values], [-v[0] for v in values])
+    with pytest.raises(ValueError, match=r"p_transform must be one of \['linear', 'symlog'\], got 'cm'"):
+        execution_state(obs, "cm")
+
+
+@pytest.mark.parametrize("variant", ["latent_env", "state"])
+def test_each_variant_feeds_its_displacement_through_the_p_transform(grammar_dir, variant):
+    envs = {t: make_variant_env(variant, TaskConfig(proprioception=True), grammar_dir=str(grammar_dir), p_transform=t)
+            for t in ("linear", "symlog")}
+    start = 32 if variant == "latent_env" else 0
+    obs = {t: env.reset(seed=4)[0] for t, env in envs.items()}
+    p = obs["linear"][start:start + 3] / P_SCALE
+    assert np.allclose(obs["symlog"][start:start + 3], np.sign(p) * np.log1p(np.abs(p) / P_SYMLOG_UNIT), atol=1e-5)
+    rest = np.r_[0:start, start + 3:obs["linear"].size]
+    assert np.array_equal(obs["symlog"][rest], obs["linear"][rest])  # same episode, only the displacement differs
+    for env in envs.values():
+        env.close()
+    with pytest.raises(ValueError, match="p_transform must be one of"):
+        make_variant_env(variant, grammar_dir=str(grammar_dir), p_transform="cm")
 
 
 def test_bad_variant_and_missing_grammar_raise(tmp_path):

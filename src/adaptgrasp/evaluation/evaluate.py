@@ -320,7 +320,7 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
     torch.set_num_threads(1)  # one observation at a time: more threads only contend with parallel evaluations
     policy = load_policy(run, step)
     env = make_variant_env(config.variant, task_config, grammar, encoder=config.encoder_artifact,
-                           e_observed=config.e_observed,
+                           e_observed=config.e_observed, p_transform=config.p_transform,
                            inner=lambda e: ContextShift(e, spec.e_noise, spec.e_mode, spec.seed,
                                                         parse_physics(spec.e_claim)[0]))
     try:

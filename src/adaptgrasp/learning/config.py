@@ -11,6 +11,8 @@ from adaptgrasp.checks import require_ints
 
 VARIANTS = ("latent", "latent_env", "visual", "state")
 """Observation variants (paper Sec. 7.1, plus the privileged `state` reference); see learning.variants."""
+P_TRANSFORMS = ("linear", "symlog")
+"""How p_t feeds the object - TCP displacement (TrainConfig.p_transform; learning.variants.execution_state)."""
 E_SCALE = 0.25
 """latent_env's default factor on e at the networks' input (TrainConfig.e_scale; measured in
 benchmarks/results/learning_escale_3seeds_100k.json)."""
@@ -182,6 +184,11 @@ class TrainConfig:
     """The e latent_env sees, in the observation and in its encoder: 'true', or 'stale' (every episode sees the
     previous episode's e, drawn independently of its own physics: a control that keeps e's marginal distribution
     and removes its content, to tell what the 8 extra inputs cost from what their information is worth)."""
+    p_transform: Literal["linear", "symlog"] = "linear"
+    """How p_t feeds the object - TCP displacement: 'linear' (decimetres, like the rest of p_t) or 'symlog'
+    (sign(p) ln(1 + |p| / 5 mm): 1 mm reads 0.18 instead of 0.01, so the last millimetres of a grasp move the
+    networks as much as the approach's decimetres; `learning.variants.P_SYMLOG_UNIT`). Runs saved without it read as
+    'linear'."""
     visual_features: int = 32
     """d_v of the visual variant's CNN."""
     image_shift: int = 0
@@ -211,6 +218,8 @@ class TrainConfig:
             raise ValueError(f"train.e_observed must be 'true' or 'stale', got {self.e_observed!r}")
         if self.e_observed != "true" and self.variant != "latent_env":
             raise ValueError(f"train.e_observed {self.e_observed!r} is for the latent_env variant only")
+        if self.p_transform not in P_TRANSFORMS:
+            raise ValueError(f"train.p_transform must be one of {list(P_TRANSFORMS)}, got {self.p_transform!r}")
         if self.task.fill_discount is None:  # resolved here too: a saved config names the reward its run had
             object.__setattr__(self, "task", dataclasses.replace(self.task, fill_discount=self.gamma))
         if self.e_scale is None:  # resolved here, so a saved config names the factor its run used
@@ -273,6 +282,7 @@ class TrainConfig:
             (["e to critic only"] if self.e_inputs == "critic" else []) + \
             (["e gated into actor"] if self.e_inputs == "gated" else []) + \
             (["stale e"] if self.e_observed == "stale" else []) + \
+            ([f"p_t {self.p_transform}"] if self.p_transform != "linear" else []) + \
             ([f"image shift {self.image_shift}"] if self.image_shift else []) + \
             ([] if self.task.setpoint_error else ["no setpoint_error"]) + \
             ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + fill_option + \

@@ -43,7 +43,8 @@ EVAL_SEED = 1_000_000
 def _env_kwargs(config: TrainConfig) -> dict:
     grammar = None if config.variant in ("state", "visual") else str(Path(config.grammar).resolve())
     return {"variant": config.variant, "task": config.task.task_config(), "grammar_dir": grammar,
-            "encoder": config.encoder_artifact, "e_observed": config.e_observed}
+            "encoder": config.encoder_artifact, "e_observed": config.e_observed,
+            "p_transform": config.p_transform}
 
 
 def make_vec_env(config: TrainConfig, seed: int, n_envs: int | None = None, subprocess: bool = True):

@@ -29,13 +29,16 @@ import numpy as np
 from gymnasium import spaces
 
 from adaptgrasp.grammar.voxels import EmptyObservationError
-from adaptgrasp.learning.config import VARIANTS
+from adaptgrasp.learning.config import P_TRANSFORMS, VARIANTS
 from adaptgrasp.sim.task import GraspLiftEnv, TaskConfig
 
 IMAGE_SIZE = 64
 """Side of the snapshot the visual policy sees (the 128 x 128 render, area-downsampled)."""
 P_SCALE = 10.0
 """p_t is fed in decimetres: displacements of a few centimetres must move an untrained network's output."""
+P_SYMLOG_UNIT = 0.005
+"""With p_transform='symlog' the object - TCP displacement is fed as sign(p) ln(1 + |p| / this) (m): 1 mm reads 0.18
+and 3 mm 0.47 where decimetres give 0.01 and 0.03, and 30 cm still only 4.1 (DreamerV3's symlog, on a 5 mm unit)."""
 DEPTH_RANGE = 1.0
 """Depth (m) mapped to the image's 4th channel as 0..255; the camera sits ~0.6 m from the table centre."""
 
@@ -54,11 +57,23 @@ def grammar_artifact(grammar_dir, variant: str) -> Path:
     return path
 
 
-def execution_state(obs) -> np.ndarray:
+def _check_p_transform(p_transform: str) -> str:
+    if p_transform not in P_TRANSFORMS:
+        raise ValueError(f"p_transform must be one of {list(P_TRANSFORMS)}, got {p_transform!r}")
+    return p_transform
+
+
+def execution_state(obs, p_transform: str = "linear") -> np.ndarray:
     """p_t (float32, decimetres): [object - TCP (3)] or, with proprioception, [object - TCP, finger gap, TCP height]
-    (and with TaskConfig.setpoint_error the set-point minus TCP)."""
+    (and with TaskConfig.setpoint_error the set-point minus TCP). p_transform='symlog' feeds the object - TCP
+    displacement as symlog(p / P_SYMLOG_UNIT) instead: millimetres near the object read as much as decimetres far
+    from it (TrainConfig.p_transform)."""
     parts = [obs["p"], obs["proprio"]] if "proprio" in obs else [obs["p"]]
-    return (P_SCALE * np.concatenate(parts)).astype(np.float32)
+    p_t = P_SCALE * np.concatenate(parts)
+    if _check_p_transform(p_transform) == "symlog":
+        p = np.asarray(obs["p"], np.float64) / P_SYMLOG_UNIT
+        p_t[:3] = np.sign(p) * np.log1p(np.abs(p))
+    return p_t.astype(np.float32)
 
 
 def _p_size(env: GraspLiftEnv) -> int:
@@ -69,16 +84,17 @@ def _p_size(env: GraspLiftEnv) -> int:
 class LatentObservation(gym.Wrapper):
     """[z_0 || p_t] or [z_0 || p_t || e]; z_0 is encoded once at reset from (snapshot, gripper, q0, e)."""
 
-    def __init__(self, env: GraspLiftEnv, encoder, with_env: bool):
+    def __init__(self, env: GraspLiftEnv, encoder, with_env: bool, p_transform: str = "linear"):
         super().__init__(env)
         self.encoder, self.with_env = encoder.freeze(), with_env
+        self.p_transform = _check_p_transform(p_transform)
         d = encoder.d_z0 + _p_size(env) + (env.observation_space["e"].shape[0] if with_env else 0)
         self.observation_space = spaces.Box(-np.inf, np.inf, (d,), dtype=np.float32)
         self._z0 = None
         self._e = None
 
     def _observe(self, obs) -> np.ndarray:
-        parts = [self._z0, execution_state(obs)] + ([self._e] if self.with_env else [])
+        parts = [self._z0, execution_state(obs, self.p_transform)] + ([self._e] if self.with_env else [])
         return np.concatenate(parts).astype(np.float32)
 
     def reset(self, **kwargs):
@@ -116,8 +132,9 @@ def snapshot_image(snapshot: dict, size: int = IMAGE_SIZE) -> np.ndarray:
 class VisualObservation(gym.Wrapper):
     """{"image": the first snapshot as RGB-D uint8 (4, S, S), constant within the episode, "p": p_t}."""
 
-    def __init__(self, env: GraspLiftEnv, image_size: int = IMAGE_SIZE):
+    def __init__(self, env: GraspLiftEnv, image_size: int = IMAGE_SIZE, p_transform: str = "linear"):
         super().__init__(env)
+        self.p_transform = _check_p_transform(p_transform)
         if not env.unwrapped.config.snapshot:
             raise ValueError("the visual variant needs TaskConfig.snapshot=True")
         self.image_size = image_size
@@ -130,11 +147,11 @@ class VisualObservation(gym.Wrapper):
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self._image = snapshot_image(info["snapshot"], self.image_size)
-        return {"image": self._image, "p": execution_state(obs)}, info
+        return {"image": self._image, "p": execution_state(obs, self.p_transform)}, info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        return {"image": self._image, "p": execution_state(obs)}, reward, terminated, truncated, info
+        return {"image": self._image, "p": execution_state(obs, self.p_transform)}, reward, terminated, truncated, info
 
 
 class StateObservation(gym.Wrapper):
@@ -145,8 +162,9 @@ class StateObservation(gym.Wrapper):
     E_START = 3 + 4 + 3 + 1 + 6
     """Where e's 8 entries start (TrainConfig.e_scale scales them there)."""
 
-    def __init__(self, env: GraspLiftEnv):
+    def __init__(self, env: GraspLiftEnv, p_transform: str = "linear"):
         super().__init__(env)
+        self.p_transform = _check_p_transform(p_transform)
         if not env.unwrapped.config.proprioception:
             raise ValueError("the state variant needs TaskConfig.proprioception=True")
         size = self.SIZE + (3 if env.unwrapped.config.setpoint_error else 0)
@@ -160,8 +178,9 @@ class StateObservation(gym.Wrapper):
         quat = quat if quat[0] >= 0 else -quat
         # Decimetres, as the other variants' p_t (execution_state): in metres the displacement, gap and height that
         # decide a grasp are ~10x smaller than every other input, and SAC did not learn from them (0 of the last
-        # 100 training episodes at 24k steps, where latent_env had 0.25). The velocity is per control step.
-        p_t = execution_state(obs)
+        # 100 training episodes at 24k steps, where latent_env had 0.25). The velocity is per control step (of the
+        # transformed displacement, with p_transform='symlog').
+        p_t = execution_state(obs, self.p_transform)
         velocity = p_t[:3] - self._previous_p
         self._previous_p = p_t[:3].copy()
         return np.concatenate([p_t[:3], quat, self._static, obs["e"], p_t[3:], velocity]).astype(np.float32)
@@ -175,7 +194,7 @@ class StateObservation(gym.Wrapper):
             [2 * (env.target.nominal_mass - mass_low) / (mass_high - mass_low) - 1],
             info["gripper_params"],
         ])
-        self._previous_p = execution_state(obs)[:3]
+        self._previous_p = execution_state(obs, self.p_transform)[:3]
         return self._observe(obs), info
 
     def step(self, action):
@@ -249,11 +268,13 @@ def variant_task_config(variant: str, config: TaskConfig | None = None) -> TaskC
 
 def make_variant_env(variant: str, task: TaskConfig | None = None, grammar_dir: str | None = None,
                      image_size: int = IMAGE_SIZE, inner=None, encoder: str | None = None,
-                     e_observed: str = "true") -> gym.Env:
+                     e_observed: str = "true", p_transform: str = "linear") -> gym.Env:
     """One GraspLift environment seen through `variant` (importable and picklable, for worker processes).
     inner: an optional wrapper applied to the task before the variant's (e.g. evaluation's context shift);
     encoder: the grammar artifact z_0 comes from (default: the variant's own; see TrainConfig.z_encoder);
-    e_observed: 'stale' shows every episode the previous episode's e (see TrainConfig.e_observed)."""
+    e_observed: 'stale' shows every episode the previous episode's e (see TrainConfig.e_observed);
+    p_transform: how p_t feeds the object - TCP displacement (see TrainConfig.p_transform)."""
+    _check_p_transform(p_transform)
     env = GraspLiftEnv(variant_task_config(variant, task))
     if e_observed == "stale":
         env = ContextShift(env, 0.0, "stale", 0)
@@ -262,10 +283,10 @@ def make_variant_env(variant: str, task: TaskConfig | None = None, grammar_dir: 
     if inner is not None:
         env = inner(env)
     if variant == "state":
-        return StateObservation(env)
+        return StateObservation(env, p_transform)
     if variant == "visual":
-        return VisualObservation(env, image_size)
+        return VisualObservation(env, image_size, p_transform)
     if grammar_dir is None:
         raise ValueError(f"variant {variant!r} needs grammar_dir (a finished `adaptgrasp grammar fit` folder)")
     artifact = grammar_artifact(grammar_dir, encoder or variant)
-    return LatentObservation(env, _encoder(artifact), with_env=variant == "latent_env")
+    return LatentObservation(env, _encoder(artifact), with_env=variant == "latent_env", p_transform=p_transform)
