@@ -226,3 +226,16 @@ def test_grip_force_ceiling_scales_each_grippers_force_and_replays_the_same_epis
     assert row["randomized"]["adaptive"]["success_rate"] == sum(r["success"] for r in records) / 3
     bad = _script("grip_force_ceiling.py", "--scales", 0, check=False)
     assert bad.returncode != 0 and "--scales must lie in [0.25, 10]" in bad.stderr
+
+
+def test_diagnostics_rebuild_the_runs_observation(tmp_path, tiny_state_run):
+    """_run.load_run gives the policy what it saw in training (here its symlog p_t), not the default observation."""
+    run = tiny_state_run(tmp_path / "run", 200, p_transform="symlog")
+    sys.path.insert(0, str(SCRIPTS))
+    try:
+        from _run import load_run
+    finally:
+        sys.path.remove(str(SCRIPTS))
+    config, _, env = load_run(str(run))
+    assert config.p_transform == "symlog" and env.p_transform == "symlog"
+    env.close()

@@ -94,10 +94,10 @@ def test_sac_settings_that_change_learning_name_their_arm():
 
 
 def test_p_transform_names_its_arm_reaches_the_training_envs_and_old_runs_read_linear():
-    from adaptgrasp.learning.train import _env_kwargs
+    from adaptgrasp.learning.train import variant_env_kwargs
 
     config = TrainConfig(variant="state", p_transform="symlog")
-    assert config.label == "state (p_t symlog)" and _env_kwargs(config)["p_transform"] == "symlog"
+    assert config.label == "state (p_t symlog)" and variant_env_kwargs(config)["p_transform"] == "symlog"
     assert TrainConfig.from_dict(config.to_dict()).p_transform == "symlog"
     assert TrainConfig.from_dict({"variant": "latent"}).p_transform == "linear"  # runs saved before the option
 

@@ -5,7 +5,7 @@ import json
 import torch
 
 from adaptgrasp.learning.config import TrainConfig
-from adaptgrasp.learning.train import load_policy
+from adaptgrasp.learning.train import load_policy, variant_env_kwargs
 from adaptgrasp.learning.variants import make_variant_env
 
 
@@ -15,5 +15,5 @@ def load_run(run: str, step: int | None = None):
     torch.set_num_threads(1)
     with open(f"{run}/config.json") as f:
         config = TrainConfig.from_dict(json.load(f))
-    env = make_variant_env(config.variant, config.task.task_config(), config.grammar, encoder=config.encoder_artifact)
+    env = make_variant_env(**variant_env_kwargs(config))  # as in training: p_transform, e_observed, encoder
     return config, load_policy(run, step=step), env

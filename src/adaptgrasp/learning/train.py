@@ -40,7 +40,8 @@ EVAL_SEED = 1_000_000
 """Evaluation episodes use seeds EVAL_SEED + i: disjoint from training seeds (seed * 1000 + worker offsets)."""
 
 
-def _env_kwargs(config: TrainConfig) -> dict:
+def variant_env_kwargs(config: TrainConfig) -> dict:
+    """make_variant_env's arguments for a run's environments: everything that decides what its policy observes."""
     grammar = None if config.variant in ("state", "visual") else str(Path(config.grammar).resolve())
     return {"variant": config.variant, "task": config.task.task_config(), "grammar_dir": grammar,
             "encoder": config.encoder_artifact, "e_observed": config.e_observed,
@@ -54,7 +55,7 @@ def make_vec_env(config: TrainConfig, seed: int, n_envs: int | None = None, subp
     from adaptgrasp.sim.vector import BatchedSubprocVecEnv
 
     n = n_envs or config.n_envs
-    kwargs = _env_kwargs(config)
+    kwargs = variant_env_kwargs(config)
     if subprocess:
         envs = BatchedSubprocVecEnv(1, n, env_fn=make_variant_env, **kwargs)
     else:
@@ -123,7 +124,7 @@ def build_model(config: TrainConfig, env):
 
 def evaluate(model, config: TrainConfig, episodes: int, seed: int = EVAL_SEED) -> dict:
     """Deterministic policy on `episodes` fixed seeds, randomization as in training (one env, this process)."""
-    env = make_variant_env(**_env_kwargs(config))
+    env = make_variant_env(**variant_env_kwargs(config))
     once = end = 0
     rewards = []
     try:
@@ -368,7 +369,7 @@ def _seed_replay(model, config: TrainConfig, progress: bool) -> None:
     """Fill the replay buffer with oracle episodes seen through the variant (they count as no environment steps)."""
     from adaptgrasp.learning.demos import add_to_buffer, scripted_transitions
 
-    env = make_variant_env(**_env_kwargs(config))
+    env = make_variant_env(**variant_env_kwargs(config))
     try:
         transitions = scripted_transitions(env, config.demo_episodes, DEMO_SEED + config.seed * 10_000, progress)
     finally:
