@@ -156,6 +156,7 @@ def test_grasp_features_slip_rate_per_count():
 def test_grasp_features_mean_grip_samples_every_dimension_but_the_grippers():
     sys.path.insert(0, str(SCRIPTS))
     try:
+        from _run import mixed_action
         from grasp_features import policy_actor
     finally:
         sys.path.remove(str(SCRIPTS))
@@ -169,6 +170,7 @@ def test_grasp_features_mean_grip_samples_every_dimension_but_the_grippers():
     assert np.allclose(policy_actor(Policy(), sampled=False)(obs), [0.1, 0.2, 0.3, 0.9])
     assert np.allclose(policy_actor(Policy(), sampled=True)(obs), [1.1, 1.2, 1.3, 1.9])
     assert np.allclose(policy_actor(Policy(), sampled=True, mean_grip=True)(obs), [1.1, 1.2, 1.3, 0.9])
+    assert np.allclose(mixed_action(Policy(), obs, sample_motion=False, sample_grip=True), [0.1, 0.2, 0.3, 1.9])
     holding = [False]
     still = policy_actor(Policy(), sampled=True, still_when=lambda: holding[0])
     assert np.allclose(still(obs), [1.1, 1.2, 1.3, 1.9])

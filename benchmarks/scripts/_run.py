@@ -1,7 +1,9 @@
-"""What the diagnostic scripts share: a training run's config, its policy and its training environment."""
+"""What the diagnostic scripts share: a training run's config, its policy and its training environment, and the
+policy's actions with its sampling noise on some dimensions only."""
 
 import json
 
+import numpy as np
 import torch
 
 from adaptgrasp.learning.config import TrainConfig
@@ -17,3 +19,12 @@ def load_run(run: str, step: int | None = None):
         config = TrainConfig.from_dict(json.load(f))
     env = make_variant_env(**variant_env_kwargs(config))  # as in training: p_transform, e_observed, encoder
     return config, load_policy(run, step=step), env
+
+
+def mixed_action(policy, obs, sample_motion: bool, sample_grip: bool) -> np.ndarray:
+    """The policy's action with the motion dimensions (all but the last) and the grip (the last) each sampled, as in
+    training, or at the mean. A mean pass draws no noise, so a sampled dimension gets what a plain sample draws."""
+    action = np.array(policy.predict(obs, deterministic=not sample_motion)[0], dtype=np.float64)
+    if sample_motion != sample_grip:
+        action[-1] = policy.predict(obs, deterministic=not sample_grip)[0][-1]
+    return action

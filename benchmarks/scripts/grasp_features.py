@@ -41,7 +41,7 @@ import json
 import math
 
 import numpy as np
-from _run import load_run
+from _run import load_run, mixed_action
 from tqdm import tqdm
 
 from adaptgrasp.sim.bench import machine
@@ -111,9 +111,7 @@ def policy_actor(policy, sampled: bool, mean_grip: bool = False, still_when=None
     """obs -> action: the policy's mean, its sample, or (mean_grip) its sample with the gripper dimension (the last)
     replaced by the mean; with `still_when()` true, the horizontal commands (the first two) are zeroed."""
     def act(obs):
-        action = np.array(policy.predict(obs, deterministic=not sampled)[0], dtype=np.float64)
-        if sampled and mean_grip:
-            action[-1] = policy.predict(obs, deterministic=True)[0][-1]
+        action = mixed_action(policy, obs, sample_motion=sampled, sample_grip=sampled and not mean_grip)
         if still_when is not None and still_when():
             action[:2] = 0.0
         return action

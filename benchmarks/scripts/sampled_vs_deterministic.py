@@ -1,5 +1,7 @@
 """A trained policy on the same in-distribution episodes (seeds 5,000,000 + i), once with its deterministic (mean)
-action and once sampling, as in training: outcome counts and the gripper command while holding. Prints JSON.
+action and once sampling, as in training: outcome counts and the gripper command while holding. Two mixed modes
+apportion the gap between them: every dimension sampled but the grip at its mean ("sampled, mean grip"), and the
+motion at its mean with the grip sampled ("mean motion, sampled grip"). Prints JSON.
 
     python benchmarks/scripts/sampled_vs_deterministic.py RUN_DIR [--episodes 300]
 """
@@ -10,7 +12,7 @@ import json
 
 import numpy as np
 import torch
-from _run import load_run
+from _run import load_run, mixed_action
 
 from adaptgrasp.sim.bench import machine
 
@@ -27,19 +29,22 @@ def main() -> None:
     base = env.unwrapped
     result = {"command": f"python benchmarks/scripts/sampled_vs_deterministic.py {args.run} --episodes {args.episodes}",
               "machine": machine(), "run_label": config.label, "episodes": args.episodes}
-    for deterministic in (True, False):
+    # mode name -> (sample the motion dimensions, sample the grip dimension)
+    modes = {"deterministic": (False, False), "sampled": (True, True),
+             "sampled_mean_grip": (True, False), "mean_motion_sampled_grip": (False, True)}
+    for name, (sample_motion, sample_grip) in modes.items():
         outcomes, grips = collections.Counter(), []
         for i in range(args.episodes):
             obs, _ = env.reset(seed=5_000_000 + i)
             done = False
             while not done:
-                action, _ = policy.predict(obs, deterministic=deterministic)
+                action = mixed_action(policy, obs, sample_motion, sample_grip)
                 if base._last_state["grasped"]:
                     grips.append(float(action[-1]))
                 obs, _, terminated, truncated, info = env.step(action)
                 done = terminated or truncated
             outcomes[info["failure"] or "success"] += 1
-        result["deterministic" if deterministic else "sampled"] = {
+        result[name] = {
             "success_rate": outcomes["success"] / args.episodes, "outcomes": dict(sorted(outcomes.items())),
             "grip_command_while_held_median": round(float(np.median(grips)), 3),
             "grip_command_while_held_p5": round(float(np.percentile(grips, 5)), 3)}

@@ -157,6 +157,11 @@ class TrainConfig:
     target_entropy: float = -1.0
     """Entropy target of the automatic tuning, per action dimension (SB3's "auto" is -1); lower lets the policy
     become more precise late in training (its training episodes are what the success metrics count)."""
+    grip_target_entropy: float | None = None
+    """Entropy target of the grip dimension alone, with a temperature of its own (`learning.grip_entropy`); the
+    motion dimensions then keep target_entropy per dimension and their own temperature. None: SAC's one target and
+    temperature for all dimensions. Lower makes the sampled grip command, under which training success is counted,
+    steadier while the object is held, without taking exploration from the motion. Not for the visual variant."""
     net_arch: tuple[int, ...] = (256, 256)
     demo_episodes: int = 200
     """Scripted-oracle episodes (half with action noise) added to the replay buffer before learning, seen through
@@ -242,6 +247,13 @@ class TrainConfig:
         if not (-50 <= self.target_entropy <= 10):
             raise ValueError(f"train.target_entropy (per action dimension) must lie in [-50, 10], "
                              f"got {self.target_entropy}")
+        if self.grip_target_entropy is not None:
+            if not (-50 <= self.grip_target_entropy <= 10):
+                raise ValueError(f"train.grip_target_entropy must lie in [-50, 10] (or be None), "
+                                 f"got {self.grip_target_entropy}")
+            if self.variant == "visual":
+                raise ValueError("train.grip_target_entropy is not for the visual variant (its SAC has its own "
+                                 "update)")
         if self.n_envs > 64:
             raise ValueError(f"train.n_envs must lie in [1, 64], got {self.n_envs}")
         if not (0 < self.learning_rate <= 1):
@@ -288,6 +300,7 @@ class TrainConfig:
             ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + fill_option + \
             ([f"UTD {utd:g}"] if (utd := self.gradient_steps / self.n_envs) != DEFAULT_UTD else []) + \
             ([f"target entropy {self.target_entropy:g}"] if self.target_entropy != -1.0 else []) + \
+            ([f"grip target entropy {g:g}"] if (g := self.grip_target_entropy) is not None else []) + \
             ([f"lr to {f:g} from {self.lr_decay_from / 1000:g}k"] if (f := self.learning_rate_final) else []) + \
             ([f"{self.n_steps}-step returns"] if self.n_steps != 1 else []) + \
             ([f"precision reward {self.task.precision_reward:g}"] if self.task.precision_reward else []) + \

@@ -113,11 +113,18 @@ def build_model(config: TrainConfig, env):
             e_block["e_start"] = StateObservation.E_START
         policy_kwargs.update(features_extractor_class=ScaledContext, features_extractor_kwargs=e_block)
         policy = {"both": policy, "critic": CriticOnlyContextPolicy, "gated": GatedContextPolicy}[config.e_inputs]
+    entropy_dims = float(np.prod(env.action_space.shape))
+    if config.grip_target_entropy is not None:
+        from adaptgrasp.learning.grip_entropy import GripEntropySAC
+
+        learner = GripEntropySAC
+        extra["grip_target_entropy"] = config.grip_target_entropy
+        entropy_dims -= 1  # target_entropy then holds the motion dimensions only
     return learner(policy, env,
                learning_rate=learning_rate_schedule(config), buffer_size=config.buffer_size,
                learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
                gamma=config.gamma, n_steps=config.n_steps, train_freq=1, gradient_steps=config.gradient_steps,
-               ent_coef="auto", target_entropy=config.target_entropy * float(np.prod(env.action_space.shape)),
+               ent_coef="auto", target_entropy=config.target_entropy * entropy_dims,
                policy_kwargs=policy_kwargs, seed=config.seed, device="cpu",
                verbose=0, **extra)
 
@@ -477,6 +484,10 @@ def _load(path, env=None):
         from adaptgrasp.learning.visual import SnapshotSAC
 
         learner = SnapshotSAC  # the visual variant's own update; SAC.load would train it with SB3's
+    elif "grip_target_entropy" in _saved_data(path):
+        from adaptgrasp.learning.grip_entropy import GripEntropySAC
+
+        learner = GripEntropySAC  # and its grip temperature, which SAC.load would drop
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored")
         return learner.load(path, env=env, device="cpu")
