@@ -20,8 +20,9 @@ def test_plan_validates_its_inputs(tmp_path):
     assert plan("paper", tmp_path)["runs"][0][1].total_steps == 10_000_000
     targets = [c for _, c in plan("targets", tmp_path)["runs"]]
     assert [(c.variant, c.seed, c.total_steps) for c in targets] == [("latent_env", s, 300_000) for s in (0, 1, 2)]
-    assert {c.label for c in targets} == {"latent_env (lr to 3e-05 from 100k, grasp precision reward 2, touch "
-                                          "penalty 0.5, closing descent penalty 1, grip force x1.25)"}
+    assert {c.label for c in targets} == {"latent_env (grip target entropy -3, lr to 3e-05 from 100k, grasp "
+                                          "precision reward 2, touch penalty 0.5, closing descent penalty 1, grip "
+                                          "force x1.25)"}
 
 
 def test_reproduce_smoke_end_to_end(tmp_path, capsys):

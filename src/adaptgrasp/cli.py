@@ -262,8 +262,8 @@ class Report:
 class Reproduce:
     """The main job: build what is missing (grammar artifacts), train every variant over several seeds, write the
     report. Resumes where it stopped. Presets: smoke (minutes), default (latent_env and latent x 3 seeds, < 3 h on 2 CPU
-    cores), targets (latent_env x 3 seeds at 300k under the x1.25 grip with the stacked reward terms and the
-    learning-rate decay from 100k, ~2.3 h), paper."""
+    cores), targets (latent_env x 3 seeds at 300k under the x1.25 grip with the stacked reward terms, the
+    learning-rate decay from 100k and the grip's own entropy target -3, ~2.3 h), paper."""
 
     preset: Literal["smoke", "default", "targets", "paper"] = "default"
     out: str | None = None

@@ -60,15 +60,17 @@ PRESETS = {
         steps={v: 300_000 for v in VARIANTS},
         train={"task": TaskOptions(grip_force_scale=1.25, grasp_precision_reward=2.0, touch_penalty=0.5,
                                    closing_descent_penalty=1.0),
-               "learning_rate_final": 3e-5, "lr_decay_from": 100_000},
+               "learning_rate_final": 3e-5, "lr_decay_from": 100_000, "grip_target_entropy": -3.0},
         grammar=None,
-        description="the arm that meets issue 4's sustained-0.95 target soonest (W 50k, 3/3 seeds, median 101k "
-                    "steps; benchmarks/results/learning_lr_decay_stacked_grip_force_125_300k.json): latent_env x 3 "
-                    "seeds at 300k under the grip-force what-if x1.25 with --grasp-precision-reward 2 --touch-penalty "
-                    "0.5 --closing-descent-penalty 1.0 and the learning rate decayed linearly from 3e-4 at 100k to "
-                    "3e-5 at 300k; x1.25 changes the benchmark (a SPEC decision). ~2.3 h on the AMD "
-                    "EPYC: 79 min measured for a pair side by side (63 steps/s each), ~1 h estimated for the third "
-                    "seed alone, plus ~20 min for the grammar fit when it is missing",
+        description="the arm nearest issue 4's targets (benchmarks/results/"
+                    "learning_grip_entropy_stacked_lr_grip_force_125_300k.json): sustained 0.95 with W 50k on 3/3 "
+                    "seeds (median 110k steps), training success over the last 100k 0.979-0.982 (mean 0.980). "
+                    "latent_env x 3 seeds at 300k under the grip-force what-if x1.25 with --grasp-precision-reward 2 "
+                    "--touch-penalty 0.5 --closing-descent-penalty 1.0, the learning rate decayed linearly from 3e-4 "
+                    "at 100k to 3e-5 at 300k and the grip's own entropy target (--grip-target-entropy -3); x1.25 "
+                    "changes the benchmark (a SPEC decision). ~2.3 h on the AMD EPYC: 79 min measured for a pair "
+                    "side by side without the grip target (63 steps/s each), 106 min for three side by side with it "
+                    "(~47 steps/s each), plus ~20 min for the grammar fit when it is missing",
     ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
