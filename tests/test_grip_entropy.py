@@ -9,7 +9,7 @@ from stable_baselines3 import SAC
 
 from adaptgrasp.learning.config import TaskOptions, TrainConfig
 from adaptgrasp.learning.grip_entropy import GripEntropySAC, per_dimension_log_prob
-from adaptgrasp.learning.train import latest_checkpoint, load_policy, restore, train
+from adaptgrasp.learning.train import build_model, latest_checkpoint, load_policy, restore, train
 
 EASY = TaskOptions(randomize_physics=False, object_ids=("box/0",), gripper_ids=(0,))
 TINY = dict(n_envs=2, gradient_steps=1, learning_starts=100, batch_size=32, buffer_size=2_000, net_arch=(32, 32),
@@ -105,9 +105,14 @@ def test_training_run_uses_it_resumes_with_it_and_labels_it(tmp_path):
     assert isinstance(load_policy(out), GripEntropySAC)
 
 
-def test_default_run_keeps_sb3s_sac():
+def test_default_run_keeps_sb3s_sac_and_the_option_splits_the_entropy_target():
     config = TrainConfig(variant="state", **TINY)
     assert config.grip_target_entropy is None and "grip" not in config.label
+    default = build_model(config, _Noise())
+    assert type(default) is SAC and default.target_entropy == -4.0  # -1 x 4 dimensions, one temperature
+    split = build_model(TrainConfig(variant="state", grip_target_entropy=-2.0, **TINY), _Noise())
+    assert isinstance(split, GripEntropySAC)
+    assert (split.target_entropy, split.grip_target_entropy) == (-3.0, -2.0)  # motion: -1 x 3; the grip its own
 
 
 @pytest.mark.parametrize("options, match", [
