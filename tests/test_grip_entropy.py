@@ -115,6 +115,15 @@ def test_default_run_keeps_sb3s_sac_and_the_option_splits_the_entropy_target():
     assert (split.target_entropy, split.grip_target_entropy) == (-3.0, -2.0)  # motion: -1 x 3; the grip its own
 
 
+def test_entropy_schedule_moves_the_motion_target_and_leaves_the_grips(tmp_path):
+    config = TrainConfig(variant="state", total_steps=300, grip_target_entropy=-3.0, target_entropy_final=-2.0,
+                         target_entropy_from=100, **TINY)
+    assert config.label == "state (target entropy -1 to -2 from 0.1k, grip target entropy -3)"
+    train(tmp_path / "run", config, progress=False)
+    model = restore(latest_checkpoint(tmp_path / "run"))
+    assert (model.target_entropy, model.grip_target_entropy) == (pytest.approx(-6.0), -3.0)  # motion: -2 x 3
+
+
 @pytest.mark.parametrize("options, match", [
     ({"grip_target_entropy": 11.0}, r"grip_target_entropy must lie in \[-50, 10\]"),
     ({"grip_target_entropy": float("nan")}, "grip_target_entropy must lie in"),

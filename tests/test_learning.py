@@ -41,6 +41,9 @@ def _rows(path):
     ("learning_rate_final", 1e-3, r"learning_rate_final must lie in \(0, learning_rate = 0.0003\]"),
     ("learning_rate_final", 0.0, "learning_rate_final"),
     ("lr_decay_from", 10_000, "lr_decay_from needs train.learning_rate_final"),
+    ("target_entropy_final", 11.0, r"target_entropy_final \(per action dimension\) must lie in \[-50, 10\]"),
+    ("target_entropy_final", float("nan"), "target_entropy_final"),
+    ("target_entropy_from", 10_000, "target_entropy_from needs train.target_entropy_final"),
     ("p_transform", "log", r"p_transform must be one of \['linear', 'symlog'\]"),
 ])
 def test_bad_training_config_names_the_field(field, value, match):
@@ -289,6 +292,38 @@ def test_decayed_learning_rate_reaches_the_optimizers_and_follows_an_extended_ru
     assert resumed.critic.optimizer.param_groups[0]["lr"] == pytest.approx(1e-4)
     # extended to 600, the decay spans 200-600: halfway at 400 (the saved 300-step schedule had ended there)
     assert resumed.lr_schedule(1 - 400 / 600) == pytest.approx(2e-4)
+
+
+def test_entropy_target_holds_then_moves_to_its_final_value():
+    from adaptgrasp.learning.train import target_entropy_at
+
+    config = TrainConfig(target_entropy_final=-3.0, target_entropy_from=100_000)
+    assert [target_entropy_at(config, s) for s in (0, 100_000, 200_000, 300_000, 400_000)] == \
+        pytest.approx([-1.0, -1.0, -2.0, -3.0, -3.0])
+    assert target_entropy_at(TrainConfig(target_entropy=-2.0), 250_000) == -2.0  # no final: constant
+    assert config.label == "latent_env (target entropy -1 to -3 from 100k)"
+    assert TrainConfig.from_dict(config.to_dict()).target_entropy_final == -3.0
+    assert TrainConfig.from_dict({"variant": "latent"}).target_entropy_final is None  # runs saved before: constant
+    with pytest.raises(ValueError, match=r"target_entropy_from must lie in \[0, total_steps = 1000\), got 1000"):
+        TrainConfig(total_steps=1000, target_entropy_final=-3.0, target_entropy_from=1000)
+
+
+def test_entropy_schedule_reaches_the_temperature_update_and_follows_an_extended_run(tmp_path):
+    # a target raised to +5 per dimension from step 100 lies above the policy's entropy, so the temperature must
+    # rise where the constant -1 target (below it) lowers it: the schedule reaches SAC's update, not just a field
+    runs = {"constant": TrainConfig(variant="state", total_steps=300, **TINY),
+            "raised": TrainConfig(variant="state", total_steps=300, target_entropy_final=5.0, target_entropy_from=100,
+                                  **TINY)}
+    for name, config in runs.items():
+        train(tmp_path / name, config, progress=False, threads=1)
+    constant, raised = (restore(latest_checkpoint(tmp_path / name)) for name in runs)
+    assert constant.target_entropy == -4.0 and raised.target_entropy == pytest.approx(20.0)  # +5 x 4 at step 300
+    assert float(raised.log_ent_coef.detach()) > 0.0 > float(constant.log_ent_coef.detach())
+    # extended to 600 steps the ramp spans 100-600; its end is the final target again
+    extended = TrainConfig(variant="state", total_steps=600, target_entropy_final=5.0, target_entropy_from=100, **TINY)
+    train(tmp_path / "raised", extended, resume=True, progress=False, threads=1)
+    resumed = restore(latest_checkpoint(tmp_path / "raised"))
+    assert resumed.num_timesteps == 600 and resumed.target_entropy == pytest.approx(20.0)
 
 
 def test_a_seed_trains_the_same_run_twice(tmp_path):

@@ -162,6 +162,13 @@ class TrainConfig:
     motion dimensions then keep target_entropy per dimension and their own temperature. None: SAC's one target and
     temperature for all dimensions. Lower makes the sampled grip command, under which training success is counted,
     steadier while the object is held, without taking exploration from the motion. Not for the visual variant."""
+    target_entropy_final: float | None = None
+    """With target_entropy_from: the entropy target per action dimension (the motion's only, with
+    grip_target_entropy) moves linearly from target_entropy at step target_entropy_from to this at total_steps. Lower
+    takes SAC's sampling noise out of the training episodes once the policy needs little exploration (the motion's
+    noise is what doubles the slips of sampled episodes); None: constant."""
+    target_entropy_from: int = 0
+    """The environment step where the entropy target starts moving to target_entropy_final."""
     net_arch: tuple[int, ...] = (256, 256)
     demo_episodes: int = 200
     """Scripted-oracle episodes (half with action noise) added to the replay buffer before learning, seen through
@@ -209,7 +216,8 @@ class TrainConfig:
             raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
         require_ints("train", self, {"seed": 0, "total_steps": 1, "n_envs": 1, "gradient_steps": 1, "batch_size": 1,
                                      "buffer_size": 1, "learning_starts": 0, "demo_episodes": 0, "visual_features": 1,
-                                     "image_shift": 0, "lr_decay_from": 0, "eval_every": 1, "eval_episodes": 1,
+                                     "image_shift": 0, "lr_decay_from": 0, "target_entropy_from": 0,
+                                     "eval_every": 1, "eval_episodes": 1,
                                      "checkpoint_every": 1, "n_steps": 1})
         if self.z_encoder not in ("own", "latent"):
             raise ValueError(f"train.z_encoder must be 'own' or 'latent', got {self.z_encoder!r}")
@@ -247,6 +255,15 @@ class TrainConfig:
         if not (-50 <= self.target_entropy <= 10):
             raise ValueError(f"train.target_entropy (per action dimension) must lie in [-50, 10], "
                              f"got {self.target_entropy}")
+        if self.target_entropy_final is None:
+            if self.target_entropy_from:
+                raise ValueError("train.target_entropy_from needs train.target_entropy_final (the target it moves to)")
+        elif not (-50 <= self.target_entropy_final <= 10):
+            raise ValueError(f"train.target_entropy_final (per action dimension) must lie in [-50, 10] (or be None), "
+                             f"got {self.target_entropy_final}")
+        if not (0 <= self.target_entropy_from < self.total_steps):
+            raise ValueError(f"train.target_entropy_from must lie in [0, total_steps = {self.total_steps}), "
+                             f"got {self.target_entropy_from}")
         if self.grip_target_entropy is not None:
             if not (-50 <= self.grip_target_entropy <= 10):
                 raise ValueError(f"train.grip_target_entropy must lie in [-50, 10] (or be None), "
@@ -299,7 +316,9 @@ class TrainConfig:
             ([] if self.task.setpoint_error else ["no setpoint_error"]) + \
             ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + fill_option + \
             ([f"UTD {utd:g}"] if (utd := self.gradient_steps / self.n_envs) != DEFAULT_UTD else []) + \
-            ([f"target entropy {self.target_entropy:g}"] if self.target_entropy != -1.0 else []) + \
+            ([f"target entropy {self.target_entropy:g} to {f:g} from {self.target_entropy_from / 1000:g}k"]
+             if (f := self.target_entropy_final) is not None else
+             [f"target entropy {self.target_entropy:g}"] if self.target_entropy != -1.0 else []) + \
             ([f"grip target entropy {g:g}"] if (g := self.grip_target_entropy) is not None else []) + \
             ([f"lr to {f:g} from {self.lr_decay_from / 1000:g}k"] if (f := self.learning_rate_final) else []) + \
             ([f"{self.n_steps}-step returns"] if self.n_steps != 1 else []) + \

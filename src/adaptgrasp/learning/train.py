@@ -64,6 +64,12 @@ def make_vec_env(config: TrainConfig, seed: int, n_envs: int | None = None, subp
     return VecMonitor(envs)
 
 
+def _ramp(initial: float, final: float, start: int, end: int, step: float) -> float:
+    """`initial` up to `start`, then linear to `final` at `end`, held after."""
+    done = min(1.0, max(0.0, (step - start) / (end - start)))
+    return initial + done * (final - initial)
+
+
 @dataclass(frozen=True)
 class LinearDecay:
     """SB3's learning-rate schedule for TrainConfig.learning_rate_final: SB3 passes the progress remaining,
@@ -76,8 +82,7 @@ class LinearDecay:
 
     def __call__(self, progress_remaining: float) -> float:
         step = (1.0 - progress_remaining) * self.total_steps
-        done = min(1.0, max(0.0, (step - self.decay_from) / (self.total_steps - self.decay_from)))
-        return self.initial + done * (self.final - self.initial)
+        return _ramp(self.initial, self.final, self.decay_from, self.total_steps, step)
 
 
 def learning_rate_schedule(config: TrainConfig):
@@ -85,6 +90,21 @@ def learning_rate_schedule(config: TrainConfig):
     if config.learning_rate_final is None:
         return config.learning_rate
     return LinearDecay(config.learning_rate, config.learning_rate_final, config.lr_decay_from, config.total_steps)
+
+
+def entropy_dimensions(config: TrainConfig, action_dims: int) -> int:
+    """The action dimensions SAC's own temperature holds at target_entropy each: all, or the motion's alone when
+    the grip has a temperature of its own."""
+    return action_dims - (config.grip_target_entropy is not None)
+
+
+def target_entropy_at(config: TrainConfig, step: int) -> float:
+    """The entropy target per dimension at environment step `step`: target_entropy, or its ramp to
+    target_entropy_final (the schedule ends at config.total_steps, so an extended run stretches it, as the lr's)."""
+    if config.target_entropy_final is None:
+        return config.target_entropy
+    return _ramp(config.target_entropy, config.target_entropy_final, config.target_entropy_from,
+                 config.total_steps, step)
 
 
 def build_model(config: TrainConfig, env):
@@ -113,18 +133,17 @@ def build_model(config: TrainConfig, env):
             e_block["e_start"] = StateObservation.E_START
         policy_kwargs.update(features_extractor_class=ScaledContext, features_extractor_kwargs=e_block)
         policy = {"both": policy, "critic": CriticOnlyContextPolicy, "gated": GatedContextPolicy}[config.e_inputs]
-    entropy_dims = float(np.prod(env.action_space.shape))
     if config.grip_target_entropy is not None:
         from adaptgrasp.learning.grip_entropy import GripEntropySAC
 
         learner = GripEntropySAC
         extra["grip_target_entropy"] = config.grip_target_entropy
-        entropy_dims -= 1  # target_entropy then holds the motion dimensions only
+    entropy_dims = float(entropy_dimensions(config, int(np.prod(env.action_space.shape))))
     return learner(policy, env,
                learning_rate=learning_rate_schedule(config), buffer_size=config.buffer_size,
                learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
                gamma=config.gamma, n_steps=config.n_steps, train_freq=1, gradient_steps=config.gradient_steps,
-               ent_coef="auto", target_entropy=config.target_entropy * entropy_dims,
+               ent_coef="auto", target_entropy=target_entropy_at(config, 0) * entropy_dims,
                policy_kwargs=policy_kwargs, seed=config.seed, device="cpu",
                verbose=0, **extra)
 
@@ -271,6 +290,12 @@ class _Monitor(BaseCallback):
         if step >= self.next_checkpoint:
             self.checkpoint_due = True
         return True
+
+    def _on_rollout_end(self) -> None:
+        # SB3 updates right after the rollout: the entropy target of this step's updates
+        if self.config.target_entropy_final is not None:
+            dims = entropy_dimensions(self.config, int(np.prod(self.model.action_space.shape)))
+            self.model.target_entropy = target_entropy_at(self.config, self.num_timesteps) * dims
 
     def _on_rollout_start(self) -> None:
         # Here, not in _on_step: SB3 stores a step's transition after the callback and updates after the rollout,
