@@ -319,11 +319,13 @@ def test_entropy_schedule_reaches_the_temperature_update_and_follows_an_extended
     constant, raised = (restore(latest_checkpoint(tmp_path / name)) for name in runs)
     assert constant.target_entropy == -4.0 and raised.target_entropy == pytest.approx(20.0)  # +5 x 4 at step 300
     assert float(raised.log_ent_coef.detach()) > 0.0 > float(constant.log_ent_coef.detach())
-    # extended to 600 steps the ramp spans 100-600; its end is the final target again
-    extended = TrainConfig(variant="state", total_steps=600, target_entropy_final=5.0, target_entropy_from=100, **TINY)
+    # extended to 900 steps the ramp spans 100-900: the policy kept at 600 was updated under -1 + 6 x 5/8 = 2.75 per
+    # dimension, not the +5 the checkpoint it resumed from holds, and the run ends at the final target again
+    extended = TrainConfig(variant="state", total_steps=900, target_entropy_final=5.0, target_entropy_from=100, **TINY)
     train(tmp_path / "raised", extended, resume=True, progress=False, threads=1)
+    assert load_policy(tmp_path / "raised", step=600).target_entropy == pytest.approx(2.75 * 4)
     resumed = restore(latest_checkpoint(tmp_path / "raised"))
-    assert resumed.num_timesteps == 600 and resumed.target_entropy == pytest.approx(20.0)
+    assert resumed.num_timesteps == 900 and resumed.target_entropy == pytest.approx(20.0)
 
 
 def test_a_seed_trains_the_same_run_twice(tmp_path):

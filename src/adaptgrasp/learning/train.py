@@ -260,6 +260,7 @@ class _Monitor(BaseCallback):
         self.next_checkpoint = (step // c.checkpoint_every + 1) * c.checkpoint_every
         self.bar = tqdm(total=c.total_steps, initial=step, disable=not self.progress, unit="step",
                         desc=f"{c.variant} seed {c.seed}", smoothing=0.05)
+        self.entropy_dims = entropy_dimensions(c, int(np.prod(self.model.action_space.shape)))
 
     def _on_step(self) -> bool:
         rows = []
@@ -294,8 +295,7 @@ class _Monitor(BaseCallback):
     def _on_rollout_end(self) -> None:
         # SB3 updates right after the rollout: the entropy target of this step's updates
         if self.config.target_entropy_final is not None:
-            dims = entropy_dimensions(self.config, int(np.prod(self.model.action_space.shape)))
-            self.model.target_entropy = target_entropy_at(self.config, self.num_timesteps) * dims
+            self.model.target_entropy = target_entropy_at(self.config, self.num_timesteps) * self.entropy_dims
 
     def _on_rollout_start(self) -> None:
         # Here, not in _on_step: SB3 stores a step's transition after the callback and updates after the rollout,
