@@ -44,6 +44,7 @@ def _rows(path):
     ("target_entropy_final", 11.0, r"target_entropy_final \(per action dimension\) must lie in \[-50, 10\]"),
     ("target_entropy_final", float("nan"), "target_entropy_final"),
     ("target_entropy_from", 10_000, "target_entropy_from needs train.target_entropy_final"),
+    ("target_entropy_until", 10_000, "target_entropy_until needs train.target_entropy_final"),
     ("p_transform", "log", r"p_transform must be one of \['linear', 'symlog'\]"),
 ])
 def test_bad_training_config_names_the_field(field, value, match):
@@ -306,6 +307,24 @@ def test_entropy_target_holds_then_moves_to_its_final_value():
     assert TrainConfig.from_dict({"variant": "latent"}).target_entropy_final is None  # runs saved before: constant
     with pytest.raises(ValueError, match=r"target_entropy_from must lie in \[0, total_steps = 1000\), got 1000"):
         TrainConfig(total_steps=1000, target_entropy_final=-3.0, target_entropy_from=1000)
+
+
+def test_entropy_target_can_reach_its_final_value_before_the_run_ends():
+    from adaptgrasp.learning.train import target_entropy_at
+
+    config = TrainConfig(target_entropy_final=-3.0, target_entropy_from=100_000, target_entropy_until=200_000)
+    assert [target_entropy_at(config, s) for s in (100_000, 150_000, 200_000, 300_000)] == \
+        pytest.approx([-1.0, -2.0, -3.0, -3.0])
+    # the end is a step, not a fraction: an extended run keeps it
+    extended = TrainConfig(total_steps=600_000, target_entropy_final=-3.0, target_entropy_from=100_000,
+                           target_entropy_until=200_000)
+    assert target_entropy_at(extended, 150_000) == pytest.approx(-2.0)
+    assert config.label == "latent_env (target entropy -1 to -3 from 100k to 200k)"
+    assert TrainConfig.from_dict(config.to_dict()).target_entropy_until == 200_000
+    for until in (100_000, 300_001, 2.5e5, True):
+        with pytest.raises(ValueError, match=r"target_entropy_until must be an integer in \(target_entropy_from = "
+                                             r"100000, total_steps = 300000\]"):
+            TrainConfig(target_entropy_final=-3.0, target_entropy_from=100_000, target_entropy_until=until)
 
 
 def test_entropy_schedule_reaches_the_temperature_update_and_follows_an_extended_run(tmp_path):

@@ -164,11 +164,15 @@ class TrainConfig:
     steadier while the object is held, without taking exploration from the motion. Not for the visual variant."""
     target_entropy_final: float | None = None
     """With target_entropy_from: the entropy target per action dimension (the motion's only, with
-    grip_target_entropy) moves linearly from target_entropy at step target_entropy_from to this at total_steps. Lower
+    grip_target_entropy) moves linearly from target_entropy at step target_entropy_from to this at target_entropy_until
+    (default total_steps). Lower
     takes SAC's sampling noise out of the training episodes once the policy needs little exploration (the motion's
     noise is what doubles the slips of sampled episodes); None: constant."""
     target_entropy_from: int = 0
     """The environment step where the entropy target starts moving to target_entropy_final."""
+    target_entropy_until: int | None = None
+    """The environment step where the entropy target reaches target_entropy_final and stays there; None: at
+    total_steps (an extended run then stretches the ramp, as the learning rate's decay)."""
     net_arch: tuple[int, ...] = (256, 256)
     demo_episodes: int = 200
     """Scripted-oracle episodes (half with action noise) added to the replay buffer before learning, seen through
@@ -264,6 +268,14 @@ class TrainConfig:
         if not (0 <= self.target_entropy_from < self.total_steps):
             raise ValueError(f"train.target_entropy_from must lie in [0, total_steps = {self.total_steps}), "
                              f"got {self.target_entropy_from}")
+        if (until := self.target_entropy_until) is not None:
+            if self.target_entropy_final is None:
+                raise ValueError("train.target_entropy_until needs train.target_entropy_final (the target it reaches)")
+            if isinstance(until, bool) or not isinstance(until, int) or \
+                    not (self.target_entropy_from < until <= self.total_steps):
+                raise ValueError(f"train.target_entropy_until must be an integer in (target_entropy_from = "
+                                 f"{self.target_entropy_from}, total_steps = {self.total_steps}] (or None), "
+                                 f"got {until!r}")
         if self.grip_target_entropy is not None:
             if not (-50 <= self.grip_target_entropy <= 10):
                 raise ValueError(f"train.grip_target_entropy must lie in [-50, 10] (or be None), "
@@ -316,7 +328,8 @@ class TrainConfig:
             ([] if self.task.setpoint_error else ["no setpoint_error"]) + \
             ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + fill_option + \
             ([f"UTD {utd:g}"] if (utd := self.gradient_steps / self.n_envs) != DEFAULT_UTD else []) + \
-            ([f"target entropy {self.target_entropy:g} to {f:g} from {self.target_entropy_from / 1000:g}k"]
+            ([f"target entropy {self.target_entropy:g} to {f:g} from {self.target_entropy_from / 1000:g}k"
+              + (f" to {u / 1000:g}k" if (u := self.target_entropy_until) is not None else "")]
              if (f := self.target_entropy_final) is not None else
              [f"target entropy {self.target_entropy:g}"] if self.target_entropy != -1.0 else []) + \
             ([f"grip target entropy {g:g}"] if (g := self.grip_target_entropy) is not None else []) + \

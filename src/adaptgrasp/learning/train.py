@@ -100,11 +100,12 @@ def entropy_dimensions(config: TrainConfig, action_dims: int) -> int:
 
 def target_entropy_at(config: TrainConfig, step: int) -> float:
     """The entropy target per dimension at environment step `step`: target_entropy, or its ramp to
-    target_entropy_final (the schedule ends at config.total_steps, so an extended run stretches it, as the lr's)."""
+    target_entropy_final (ending at target_entropy_until, or at config.total_steps, so that an extended run
+    stretches it, as the lr's)."""
     if config.target_entropy_final is None:
         return config.target_entropy
-    return _ramp(config.target_entropy, config.target_entropy_final, config.target_entropy_from,
-                 config.total_steps, step)
+    end = config.total_steps if config.target_entropy_until is None else config.target_entropy_until
+    return _ramp(config.target_entropy, config.target_entropy_final, config.target_entropy_from, end, step)
 
 
 def build_model(config: TrainConfig, env):
