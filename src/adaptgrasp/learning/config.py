@@ -165,9 +165,8 @@ class TrainConfig:
     target_entropy_final: float | None = None
     """With target_entropy_from: the entropy target per action dimension (the motion's only, with
     grip_target_entropy) moves linearly from target_entropy at step target_entropy_from to this at target_entropy_until
-    (default total_steps). Lower
-    takes SAC's sampling noise out of the training episodes once the policy needs little exploration (the motion's
-    noise is what doubles the slips of sampled episodes); None: constant."""
+    (default total_steps). Lower takes SAC's sampling noise out of the training episodes once the policy needs little
+    exploration (the motion's noise is what doubles the slips of sampled episodes); None: constant."""
     target_entropy_from: int = 0
     """The environment step where the entropy target starts moving to target_entropy_final."""
     target_entropy_until: int | None = None
