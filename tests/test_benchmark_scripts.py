@@ -86,12 +86,13 @@ def test_oracle_ceiling_replays_the_study_episodes_and_skips_observation_shifts(
 def test_training_windows_count_episodes_success_and_failures_per_window(tmp_path):
     run = tmp_path / "run_seed0"
     run.mkdir()
-    # one episode per 100 steps up to 40k; every 4th fails by slip, and from 30k on every other one (no_grasp)
+    # one episode per 100 steps up to 40k; every 4th fails by slip, and from 30k on every other one (no_grasp, run
+    # to the default horizon of 50 steps; the rest end after 20)
     lines = ["step,success,return,length,failure"]
     for i in range(1, 401):
         step = 100 * i
         failure = "slip" if i % 4 == 0 else "no_grasp" if step > 30_000 and i % 2 else ""
-        lines.append(f"{step},{int(not failure)},1.0,20,{failure}")
+        lines.append(f"{step},{int(not failure)},1.0,{50 if failure == 'no_grasp' else 20},{failure}")
     (run / "episodes.csv").write_text("\n".join(lines) + "\n")
     result = json.loads(_script("training_windows.py", run, "--window", "20000:30000", "--window", "30000:40000",
                                 "--tau", "0.72").stdout)["run_seed0"]
@@ -102,7 +103,11 @@ def test_training_windows_count_episodes_success_and_failures_per_window(tmp_pat
     assert result["windows"]["20k-30k"]["share_of_S_at_or_above_tau"] == 1.0
     window = result["windows"]["30k-40k"]
     assert window == {"episodes": 100, "mean_success": 0.25, "failures": {"no_grasp": 50, "slip": 25},
-                      "share_of_S_at_or_above_tau": 0.0}
+                      "failures_at_horizon": 50, "share_of_S_at_or_above_tau": 0.0}
+    # a run whose config sets a longer horizon: none of those episodes reached it
+    (run / "config.json").write_text(json.dumps({"task": {"horizon": 60}}))
+    longer = json.loads(_script("training_windows.py", run, "--window", "30000:40000").stdout)["run_seed0"]
+    assert longer["windows"]["30k-40k"]["failures_at_horizon"] == 0
     bad_tau = _script("training_windows.py", run, "--tau", "1.5", check=False)
     assert bad_tau.returncode != 0 and "--tau must lie in (0, 1]" in bad_tau.stderr
     bad = _script("training_windows.py", run, "--window", "5:1", check=False)

@@ -1,10 +1,11 @@
 """Training-episode success and failure classes over step windows, per run, from its episodes.csv. JSON.
 
 S(n) (rolling 100 episodes) at every 20k steps, then per window (FROM:TO in steps, episodes ending in (FROM, TO]):
-episodes, mean per-episode success, failure counts, and the share of S(n), read every 1,000 steps as the report logs
-it, that is at or above tau. Also the longest stretch of S(n) >= tau (logged points x 1,000 steps): how close a run
-came to the sustained threshold N_tau. Default windows: 70k-100k, plus the last 100k when the run has 200k steps or
-more and no given window reaches its end.
+episodes, mean per-episode success, failure counts, `failures_at_horizon` (the failed episodes that ran to the
+task's horizon, from the run's config.json, else the default: stuck rather than dropped, as no grasp or too little
+lift) and the share of S(n), read every 1,000 steps as the report logs it, that is at or above tau. Also the longest
+stretch of S(n) >= tau (logged points x 1,000 steps): how close a run came to the sustained threshold N_tau. Default
+windows: 70k-100k, plus the last 100k when the run has 200k steps or more and no given window reaches its end.
 
     python benchmarks/scripts/training_windows.py RUN_DIR... [--window 70000:100000 ...] [--tau 0.95]
 """
@@ -16,6 +17,7 @@ import json
 from pathlib import Path
 
 from adaptgrasp.metrics import rolling_success
+from adaptgrasp.sim.task import TaskConfig
 
 
 def _window(text: str) -> tuple[int, int]:
@@ -38,6 +40,8 @@ def summarize(run: Path, windows: list[tuple[int, int]], tau: float = 0.95) -> d
     if not rows:
         raise ValueError(f"{run}/episodes.csv has no episodes")
     steps = [int(r["step"]) for r in rows]
+    config = run / "config.json"
+    horizon = json.loads(config.read_text())["task"]["horizon"] if config.is_file() else TaskConfig().horizon
     success = [r["success"] in ("1", "True", "true") for r in rows]
     top = steps[-1]
     trace_steps, rates = rolling_success(steps, success, window=100)
@@ -67,6 +71,7 @@ def summarize(run: Path, windows: list[tuple[int, int]], tau: float = 0.95) -> d
             "episodes": len(chosen),
             "mean_success": round(sum(success[i] for i in chosen) / len(chosen), 4) if chosen else None,
             "failures": dict(sorted(failures.items())),
+            "failures_at_horizon": sum(bool(rows[i]["failure"]) and int(rows[i]["length"]) >= horizon for i in chosen),
             "share_of_S_at_or_above_tau": round(sum(r >= tau for _, r in inside) / len(inside), 3) if inside else None,
         }
     return out
