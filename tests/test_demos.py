@@ -31,10 +31,12 @@ def test_oracle_episodes_succeed_and_alternate_noise():
 
 
 def _toy_transitions():
-    """Episodes [0 1 2] (terminated), [3 4] (time limit), [5] (terminated); reward i, obs i, next_obs i + 1."""
+    """Episodes [0 1 2] (terminated), [3 4] (time limit), [5] (terminated); reward i, obs i, next_obs i + 1; the
+    object held after steps 1, 2 and 4."""
     return [{"obs": np.full(2, i, np.float32), "next_obs": np.full(2, i + 1, np.float32),
              "action": np.full(1, 0.1 * i, np.float32), "reward": float(i),
-             "terminated": i in (2, 5), "truncated": i == 4, "success": False} for i in range(6)]
+             "terminated": i in (2, 5), "truncated": i == 4, "success": False, "is_grasped": i in (1, 2, 4)}
+            for i in range(6)]
 
 
 def test_add_to_buffer_puts_whole_episodes_in_columns():
@@ -48,6 +50,18 @@ def test_add_to_buffer_puts_whole_episodes_in_columns():
     assert buffer.dones[:3].T.tolist() == [[0, 0, 1], [0, 1, 1], [1, 1, 1], [0, 0, 1]]
     # truncation is not termination
     assert buffer.timeouts[:3].T.tolist() == [[0, 0, 0], [0, 1, 1], [0, 0, 0], [0, 0, 0]]
+
+
+def test_add_to_buffer_marks_the_states_that_hold_the_object():
+    from adaptgrasp.learning.split_entropy import HeldReplayBuffer
+
+    box = spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    buffer = HeldReplayBuffer(100, box, spaces.Box(-1, 1, (1,), np.float32), device="cpu", n_envs=4)
+    add_to_buffer(buffer, _toy_transitions())
+    # next states: held after 1, 2, 4; states: the previous row's next state in the column, 0 after an episode end
+    assert buffer.next_held[:3].T.tolist() == [[0, 1, 1], [0, 1, 1], [0, 0, 0], [0, 1, 1]]
+    assert buffer.held[:3].T.tolist() == [[0, 0, 1], [0, 0, 0], [0, 0, 0], [0, 0, 1]]
+    assert buffer.current_held.tolist() == [0, 0, 0, 0]  # every column ended with an episode
 
 
 def test_oracle_episodes_give_n_step_returns_that_stop_at_episode_ends():

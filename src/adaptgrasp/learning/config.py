@@ -158,10 +158,16 @@ class TrainConfig:
     """Entropy target of the automatic tuning, per action dimension (SB3's "auto" is -1); lower lets the policy
     become more precise late in training (its training episodes are what the success metrics count)."""
     grip_target_entropy: float | None = None
-    """Entropy target of the grip dimension alone, with a temperature of its own (`learning.grip_entropy`); the
+    """Entropy target of the grip dimension alone, with a temperature of its own (`learning.split_entropy`); the
     motion dimensions then keep target_entropy per dimension and their own temperature. None: SAC's one target and
     temperature for all dimensions. Lower makes the sampled grip command, under which training success is counted,
     steadier while the object is held, without taking exploration from the motion. Not for the visual variant."""
+    held_target_entropy: float | None = None
+    """Entropy target per dimension on the states that hold the object (the environment's `is_grasped`), with a
+    temperature of its own (`learning.split_entropy`), for the dimensions target_entropy covers (all, or the
+    motion's with grip_target_entropy); the other states keep target_entropy (and its schedule). None: one target in
+    every state. Lower takes the sampling noise out of the lift, where it shakes the object loose, and leaves it
+    where it finds the object. Needs n_steps = 1; not for the visual variant."""
     target_entropy_final: float | None = None
     """With target_entropy_from: the entropy target per action dimension (the motion's only, with
     grip_target_entropy) moves linearly from target_entropy at step target_entropy_from to this at target_entropy_until
@@ -275,13 +281,16 @@ class TrainConfig:
                 raise ValueError(f"train.target_entropy_until must be an integer in (target_entropy_from = "
                                  f"{self.target_entropy_from}, total_steps = {self.total_steps}] (or None), "
                                  f"got {until!r}")
-        if self.grip_target_entropy is not None:
-            if not (-50 <= self.grip_target_entropy <= 10):
-                raise ValueError(f"train.grip_target_entropy must lie in [-50, 10] (or be None), "
-                                 f"got {self.grip_target_entropy}")
+        for name in ("grip_target_entropy", "held_target_entropy"):  # the targets with a temperature of their own
+            if (value := getattr(self, name)) is None:
+                continue
+            if not (-50 <= value <= 10):
+                raise ValueError(f"train.{name} must lie in [-50, 10] (or be None), got {value}")
             if self.variant == "visual":
-                raise ValueError("train.grip_target_entropy is not for the visual variant (its SAC has its own "
-                                 "update)")
+                raise ValueError(f"train.{name} is not for the visual variant (its SAC has its own update)")
+        if self.held_target_entropy is not None and self.n_steps != 1:
+            raise ValueError(f"train.held_target_entropy needs train.n_steps = 1 (one-step returns), "
+                             f"got {self.n_steps}")
         if self.n_envs > 64:
             raise ValueError(f"train.n_envs must lie in [1, 64], got {self.n_envs}")
         if not (0 < self.learning_rate <= 1):
@@ -332,6 +341,7 @@ class TrainConfig:
              if (f := self.target_entropy_final) is not None else
              [f"target entropy {self.target_entropy:g}"] if self.target_entropy != -1.0 else []) + \
             ([f"grip target entropy {g:g}"] if (g := self.grip_target_entropy) is not None else []) + \
+            ([f"held target entropy {h:g}"] if (h := self.held_target_entropy) is not None else []) + \
             ([f"lr to {f:g} from {self.lr_decay_from / 1000:g}k"] if (f := self.learning_rate_final) else []) + \
             ([f"{self.n_steps}-step returns"] if self.n_steps != 1 else []) + \
             ([f"precision reward {self.task.precision_reward:g}"] if self.task.precision_reward else []) + \

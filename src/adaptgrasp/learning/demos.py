@@ -36,7 +36,7 @@ def scripted_transitions(env, episodes: int, seed: int, progress: bool = False) 
             next_obs, reward, terminated, truncated, info = env.step(action)
             transitions.append({"obs": obs, "next_obs": next_obs, "action": action, "reward": float(reward),
                                 "terminated": bool(terminated), "truncated": bool(truncated and not terminated),
-                                "success": bool(info["success"])})
+                                "success": bool(info["success"]), "is_grasped": bool(info["is_grasped"])})
             obs, done = next_obs, terminated or truncated
     return transitions
 
@@ -78,5 +78,5 @@ def add_to_buffer(buffer, transitions: list[dict]) -> int:
         buffer.add(_stack([t["obs"] for t in row]), _stack([t["next_obs"] for t in row]),
                    np.stack([t["action"] for t in row]), np.array([t["reward"] for t in row], np.float32),
                    np.array([t["terminated"] or t["truncated"] for t in row]),
-                   [{"TimeLimit.truncated": t["truncated"]} for t in row])
+                   [{"TimeLimit.truncated": t["truncated"], "is_grasped": t["is_grasped"]} for t in row])
     return len(columns[0])

@@ -134,12 +134,14 @@ def build_model(config: TrainConfig, env):
             e_block["e_start"] = StateObservation.E_START
         policy_kwargs.update(features_extractor_class=ScaledContext, features_extractor_kwargs=e_block)
         policy = {"both": policy, "critic": CriticOnlyContextPolicy, "gated": GatedContextPolicy}[config.e_inputs]
-    if config.grip_target_entropy is not None:
-        from adaptgrasp.learning.grip_entropy import GripEntropySAC
-
-        learner = GripEntropySAC
-        extra["grip_target_entropy"] = config.grip_target_entropy
     entropy_dims = float(entropy_dimensions(config, int(np.prod(env.action_space.shape))))
+    if config.grip_target_entropy is not None or config.held_target_entropy is not None:
+        from adaptgrasp.learning.split_entropy import SplitEntropySAC
+
+        learner = SplitEntropySAC
+        extra["grip_target_entropy"] = config.grip_target_entropy
+        if config.held_target_entropy is not None:  # summed over the dimensions, as SB3's target_entropy
+            extra["held_target_entropy"] = config.held_target_entropy * entropy_dims
     return learner(policy, env,
                learning_rate=learning_rate_schedule(config), buffer_size=config.buffer_size,
                learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
@@ -415,6 +417,8 @@ def restore(checkpoint, env=None):
     checkpoint = Path(checkpoint)
     model = _load(checkpoint / "model.zip", env=env)
     model.load_replay_buffer(checkpoint / "replay.pkl")
+    if hasattr(model.replay_buffer, "restart_episodes"):
+        model.replay_buffer.restart_episodes()  # the environments restart at fresh episodes (see the module doc)
     return model
 
 
@@ -511,9 +515,9 @@ def _load(path, env=None):
 
         learner = SnapshotSAC  # the visual variant's own update; SAC.load would train it with SB3's
     elif "grip_target_entropy" in _saved_data(path):
-        from adaptgrasp.learning.grip_entropy import GripEntropySAC
+        from adaptgrasp.learning.split_entropy import SplitEntropySAC
 
-        learner = GripEntropySAC  # and its grip temperature, which SAC.load would drop
+        learner = SplitEntropySAC  # and its own temperatures, which SAC.load would drop
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored")
         return learner.load(path, env=env, device="cpu")

@@ -1,0 +1,252 @@
+"""Entropy targets split by dimension and by phase (TrainConfig.grip_target_entropy, held_target_entropy;
+`learning.split_entropy`)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
+
+from adaptgrasp.learning.config import TaskOptions, TrainConfig
+from adaptgrasp.learning.split_entropy import HeldReplayBuffer, SplitEntropySAC, per_dimension_log_prob
+from adaptgrasp.learning.train import build_model, latest_checkpoint, load_policy, restore, train
+
+EASY = TaskOptions(randomize_physics=False, object_ids=("box/0",), gripper_ids=(0,))
+TINY = dict(n_envs=2, gradient_steps=1, learning_starts=100, batch_size=32, buffer_size=2_000, net_arch=(32, 32),
+            eval_every=300, eval_episodes=2, checkpoint_every=300, demo_episodes=3, task=EASY)
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Tiny networks: a second thread only contends (3x slower updates on 2 busy cores)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+class _Noise(gym.Env):
+    """4-D actions, 6-D observations, a reward that prefers the grip dimension near +1: enough for SAC to update."""
+
+    observation_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
+    action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        return self.observation_space.sample(), {}
+
+    def step(self, action):
+        return self.observation_space.sample(), float(action[-1]), False, self.np_random.random() < 0.05, {}
+
+
+class _HeldNoise(_Noise):
+    """_Noise whose state holds the object when its first coordinate is positive (info["is_grasped"])."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, _ = super().step(action)
+        return obs, reward, terminated, truncated, {"is_grasped": bool(obs[0] > 0)}
+
+
+def _model(grip_target_entropy: float | None = None, held_target_entropy: float | None = None, seed: int = 0,
+           env: gym.Env | None = None) -> SplitEntropySAC:
+    return SplitEntropySAC("MlpPolicy", env or _Noise(), grip_target_entropy=grip_target_entropy,
+                           held_target_entropy=held_target_entropy, target_entropy=-3.0, learning_starts=64,
+                           batch_size=64, policy_kwargs={"net_arch": [32, 32]}, seed=seed, device="cpu",
+                           learning_rate=3e-3)
+
+
+def test_per_dimension_log_probs_sum_to_sb3s_for_the_same_draw():
+    model = SAC("MlpPolicy", _Noise(), policy_kwargs={"net_arch": [32, 32]}, seed=0, device="cpu")
+    obs = torch.as_tensor(np.stack([model.observation_space.sample() for _ in range(16)]))
+    torch.manual_seed(3)
+    actions, per_dim = per_dimension_log_prob(model.actor, obs)
+    torch.manual_seed(3)
+    sb3_actions, sb3_log_prob = model.actor.action_log_prob(obs)
+    assert per_dim.shape == (16, 4)
+    torch.testing.assert_close(actions, sb3_actions)
+    torch.testing.assert_close(per_dim.sum(dim=1), sb3_log_prob)
+
+
+def test_each_temperature_follows_its_own_target():
+    """A grip target far above the grip's entropy raises its temperature while the motion's falls: the two are tuned
+    apart. Against a grip target far below it, the grip's std ends smaller."""
+    high, low = _model(grip_target_entropy=5.0), _model(grip_target_entropy=-8.0)
+    assert not hasattr(high, "log_held_ent_coef") and type(high.replay_buffer) is ReplayBuffer
+    for model in (high, low):
+        model.learn(300)
+    ent = lambda m: float(m.log_ent_coef.detach().exp())  # noqa: E731
+    grip = lambda m: float(m.log_grip_ent_coef.detach().exp())  # noqa: E731
+    assert grip(high) > 1.0 > ent(high)
+    assert grip(low) < 1.0
+    obs = torch.as_tensor(np.stack([high.observation_space.sample() for _ in range(64)]))
+    grip_std = lambda m: float(m.actor.get_action_dist_params(obs)[1][:, -1].detach().exp().mean())  # noqa: E731
+    assert grip_std(low) < grip_std(high)
+
+
+def test_grip_temperature_and_target_survive_save_and_load(tmp_path):
+    model = _model(grip_target_entropy=-2.5)
+    model.learn(300)
+    model.save(tmp_path / "model.zip")
+    loaded = SplitEntropySAC.load(tmp_path / "model.zip", env=_Noise(), device="cpu")
+    assert loaded.grip_target_entropy == -2.5 and loaded.target_entropy == -3.0
+    torch.testing.assert_close(loaded.log_grip_ent_coef, model.log_grip_ent_coef)
+    torch.testing.assert_close(loaded.log_ent_coef, model.log_ent_coef)
+    # the one optimizer steps the loaded tensors (the ones the update reads), with its saved moments
+    assert loaded.ent_coef_optimizer.param_groups[0]["params"][1] is loaded.log_grip_ent_coef
+    saved_step = model.ent_coef_optimizer.state_dict()["state"][1]["step"]
+    assert loaded.ent_coef_optimizer.state_dict()["state"][1]["step"] == saved_step > 0
+
+
+def test_training_run_uses_it_resumes_with_it_and_labels_it(tmp_path):
+    out = tmp_path / "run"
+    nstep = dict(n_steps=3)  # the update's n-step discounts too
+    config = TrainConfig(variant="state", total_steps=300, grip_target_entropy=-3.0, **nstep, **TINY)
+    assert config.label == "state (grip target entropy -3, 3-step returns)"
+    train(out, config, progress=False)
+    model = restore(latest_checkpoint(out))
+    assert isinstance(model, SplitEntropySAC)
+    assert (model.grip_target_entropy, model.target_entropy) == (-3.0, -3.0)  # motion: -1 x 3 dimensions
+    grip_coef = float(model.log_grip_ent_coef.detach())
+    assert grip_coef != 0.0  # it learned
+    train(out, TrainConfig(variant="state", total_steps=600, grip_target_entropy=-3.0, **nstep, **TINY), resume=True,
+          progress=False)
+    resumed = restore(latest_checkpoint(out))
+    assert isinstance(resumed, SplitEntropySAC) and resumed.num_timesteps == 600
+    assert float(resumed.log_grip_ent_coef.detach()) != grip_coef
+    assert isinstance(load_policy(out), SplitEntropySAC)
+
+
+def test_default_run_keeps_sb3s_sac_and_the_option_splits_the_entropy_target():
+    config = TrainConfig(variant="state", **TINY)
+    assert config.grip_target_entropy is None and "grip" not in config.label
+    default = build_model(config, _Noise())
+    assert type(default) is SAC and default.target_entropy == -4.0  # -1 x 4 dimensions, one temperature
+    split = build_model(TrainConfig(variant="state", grip_target_entropy=-2.0, **TINY), _Noise())
+    assert isinstance(split, SplitEntropySAC)
+    assert (split.target_entropy, split.grip_target_entropy) == (-3.0, -2.0)  # motion: -1 x 3; the grip its own
+
+
+def test_entropy_schedule_moves_the_motion_target_and_leaves_the_grips(tmp_path):
+    config = TrainConfig(variant="state", total_steps=300, grip_target_entropy=-3.0, target_entropy_final=-2.0,
+                         target_entropy_from=100, **TINY)
+    assert config.label == "state (target entropy -1 to -2 from 0.1k, grip target entropy -3)"
+    train(tmp_path / "run", config, progress=False)
+    model = restore(latest_checkpoint(tmp_path / "run"))
+    assert (model.target_entropy, model.grip_target_entropy) == (pytest.approx(-6.0), -3.0)  # motion: -2 x 3
+
+
+@pytest.mark.parametrize("options, match", [
+    ({"grip_target_entropy": 11.0}, r"grip_target_entropy must lie in \[-50, 10\]"),
+    ({"grip_target_entropy": float("nan")}, "grip_target_entropy must lie in"),
+    ({"grip_target_entropy": -2.0, "variant": "visual"}, "grip_target_entropy is not for the visual variant"),
+])
+def test_bad_grip_target_entropy_is_refused(options, match):
+    with pytest.raises(ValueError, match=match):
+        TrainConfig(**options)
+
+
+def _held_buffer(n_envs: int = 2) -> HeldReplayBuffer:
+    return HeldReplayBuffer(50, spaces.Box(-np.inf, np.inf, (1,), np.float32), spaces.Box(-1, 1, (1,), np.float32),
+                            device="cpu", n_envs=n_envs)
+
+
+def test_held_buffer_flags_each_state_by_the_previous_steps_info_and_clears_them_at_episode_ends():
+    buffer = _held_buffer()
+    steps = [((0, 0), (1, 0), (False, False)), ((1, 0), (1, 1), (False, True)), ((1, 1), (0, 1), (False, False))]
+    for t, (_, next_held, done) in enumerate(steps):
+        obs = np.array([[t], [t]], np.float32)
+        buffer.add(obs, obs + 1, np.zeros((2, 1)), np.zeros(2), np.array(done),
+                   [{"is_grasped": bool(h)} for h in next_held])
+    # column 0: held after steps 0 and 1; column 1: held after step 1, which ended its episode
+    assert buffer.next_held[:3].tolist() == [[1, 0], [1, 1], [0, 1]]
+    assert buffer.held[:3].tolist() == [[0, 0], [1, 0], [1, 0]]  # column 1 starts its next episode unheld
+    assert buffer.current_held.tolist() == [0, 1]
+    buffer.restart_episodes()
+    assert buffer.current_held.tolist() == [0, 0]
+    with pytest.raises(KeyError, match="is_grasped"):
+        buffer.add(obs, obs, np.zeros((2, 1)), np.zeros(2), np.zeros(2, bool), [{}, {}])
+
+
+def test_held_buffer_samples_what_sb3s_samples_and_the_flags_of_those_rows():
+    """The same transitions and the same RNG draws as SB3's ReplayBuffer, plus each sampled row's own flags."""
+    plain = ReplayBuffer(90, spaces.Box(-np.inf, np.inf, (1,), np.float32), spaces.Box(-1, 1, (1,), np.float32),
+                         device="cpu", n_envs=3)
+    held = HeldReplayBuffer(90, plain.observation_space, plain.action_space, device="cpu", n_envs=3)
+    rng = np.random.default_rng(0)
+    for t in range(20):  # 30 rows of 3 columns: none overwritten
+        obs = (10 * t + np.arange(3, dtype=np.float32))[:, None]  # row t, column c holds 10 t + c
+        flags = rng.random(3) < 0.5
+        for buffer in (plain, held):
+            buffer.add(obs, obs, np.zeros((3, 1)), np.zeros(3), np.zeros(3, bool),
+                       [{"is_grasped": bool(f)} for f in flags])
+    np.random.seed(4)
+    a = plain.sample(64)
+    after_plain = np.random.random()
+    np.random.seed(4)
+    b = held.sample(64)
+    assert np.random.random() == after_plain  # the RNG left where SB3's sampling leaves it
+    torch.testing.assert_close(b.observations, a.observations)
+    rows, columns = (b.observations[:, 0] // 10).long().numpy(), (b.observations[:, 0] % 10).long().numpy()
+    assert b.held[:, 0].tolist() == held.held[rows, columns].tolist()
+    assert b.next_held[:, 0].tolist() == held.next_held[rows, columns].tolist()
+    assert 0 < float(b.next_held.mean()) < 1
+
+
+def test_held_states_get_their_own_temperature_and_their_own_policy_noise():
+    """A held target far above the free one: the held temperature rises while the free one falls, and the actor's
+    std on held states (which it can tell apart: the first coordinate) ends above its std on free states."""
+    model = _model(held_target_entropy=8.0, env=_HeldNoise())  # +2 per dimension; the free states keep -3 summed
+    assert isinstance(model.replay_buffer, HeldReplayBuffer)
+    model.learn(1200)
+    assert float(model.log_held_ent_coef.detach()) > 0.0 > float(model.log_ent_coef.detach())
+    obs = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (256, 6)).astype(np.float32))
+    log_std = model.actor.get_action_dist_params(obs)[1].detach().mean(dim=1)
+    held = obs[:, 0] > 0
+    assert float(log_std[held].mean()) > float(log_std[~held].mean()) + 0.1
+
+
+def test_grip_and_held_temperatures_together_survive_save_and_load(tmp_path):
+    model = _model(grip_target_entropy=-2.5, held_target_entropy=-9.0, env=_HeldNoise())
+    model.learn(200)
+    model.save(tmp_path / "model.zip")
+    loaded = SplitEntropySAC.load(tmp_path / "model.zip", env=_HeldNoise(), device="cpu")
+    assert (loaded.grip_target_entropy, loaded.held_target_entropy, loaded.target_entropy) == (-2.5, -9.0, -3.0)
+    for name in ("log_ent_coef", "log_grip_ent_coef", "log_held_ent_coef"):
+        torch.testing.assert_close(getattr(loaded, name), getattr(model, name))
+    assert loaded.ent_coef_optimizer.param_groups[0]["params"][2] is loaded.log_held_ent_coef
+    assert isinstance(loaded.replay_buffer, HeldReplayBuffer)
+
+
+def test_held_target_in_a_training_run_resumes_and_labels_it(tmp_path):
+    out = tmp_path / "run"
+    config = TrainConfig(variant="state", total_steps=300, held_target_entropy=-3.0, **TINY)
+    assert config.label == "state (held target entropy -3)"
+    train(out, config, progress=False)
+    model = restore(latest_checkpoint(out))
+    assert isinstance(model, SplitEntropySAC) and model.grip_target_entropy is None
+    assert (model.target_entropy, model.held_target_entropy) == (-4.0, -12.0)  # -1 and -3 x 4 dimensions
+    buffer = model.replay_buffer
+    assert buffer.next_held[:buffer.pos].any()  # the oracle's grasps (and the policy's contacts) are flagged
+    assert buffer.current_held.tolist() == [0.0, 0.0]  # restored: the environments start fresh episodes
+    held_coef = float(model.log_held_ent_coef.detach())
+    assert held_coef != 0.0
+    train(out, TrainConfig(variant="state", total_steps=600, held_target_entropy=-3.0, **TINY), resume=True,
+          progress=False)
+    resumed = load_policy(out)
+    assert isinstance(resumed, SplitEntropySAC) and resumed.num_timesteps == 600
+    assert float(resumed.log_held_ent_coef.detach()) != held_coef
+    with_grip = build_model(TrainConfig(variant="state", held_target_entropy=-3.0, grip_target_entropy=-2.0, **TINY),
+                            _HeldNoise())
+    assert (with_grip.target_entropy, with_grip.held_target_entropy) == (-3.0, -9.0)  # the motion's 3 dimensions
+
+
+@pytest.mark.parametrize("options, match", [
+    ({"held_target_entropy": -51.0}, r"held_target_entropy must lie in \[-50, 10\]"),
+    ({"held_target_entropy": -2.0, "variant": "visual"}, "held_target_entropy is not for the visual variant"),
+    ({"held_target_entropy": -2.0, "n_steps": 3}, r"held_target_entropy needs train.n_steps = 1"),
+])
+def test_bad_held_target_entropy_is_refused(options, match):
+    with pytest.raises(ValueError, match=match):
+        TrainConfig(**options)
