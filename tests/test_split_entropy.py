@@ -49,10 +49,18 @@ class _HeldNoise(_Noise):
         return obs, reward, terminated, truncated, {"is_grasped": bool(obs[0] > 0)}
 
 
+class _HeldQuiet(_HeldNoise):
+    """_HeldNoise whose reward is minus the action's squared size: every dimension's noise costs."""
+
+    def step(self, action):
+        obs, _, terminated, truncated, info = super().step(action)
+        return obs, -float(np.sum(np.square(action))), terminated, truncated, info
+
+
 def _model(grip_target_entropy: float | None = None, held_target_entropy: float | None = None, seed: int = 0,
-           env: gym.Env | None = None) -> SplitEntropySAC:
+           env: gym.Env | None = None, target_entropy: float = -3.0) -> SplitEntropySAC:
     return SplitEntropySAC("MlpPolicy", env or _Noise(), grip_target_entropy=grip_target_entropy,
-                           held_target_entropy=held_target_entropy, target_entropy=-3.0, learning_starts=64,
+                           held_target_entropy=held_target_entropy, target_entropy=target_entropy, learning_starts=64,
                            batch_size=64, policy_kwargs={"net_arch": [32, 32]}, seed=seed, device="cpu",
                            learning_rate=3e-3)
 
@@ -195,16 +203,22 @@ def test_held_buffer_samples_what_sb3s_samples_and_the_flags_of_those_rows():
 
 
 def test_held_states_get_their_own_temperature_and_their_own_policy_noise():
-    """A held target far above the free one: the held temperature rises while the free one falls, and the actor's
-    std on held states (which it can tell apart: the first coordinate) ends above its std on free states."""
-    model = _model(held_target_entropy=8.0, env=_HeldNoise())  # +2 per dimension; the free states keep -3 summed
+    """A held target far below the free one, on a reward that penalizes every action's size (so a low temperature
+    lets the critic shrink the noise): the held temperature ends below the free one, and on held states (which the
+    actor can tell apart: the first coordinate) the actor's std and its sampled entropy end below those on free
+    states. (A held target above the free one is no test: past the tanh-squashed maximum, near log std -0.1, a
+    higher temperature cannot widen the std further.)"""
+    model = _model(held_target_entropy=-12.0, target_entropy=2.0, env=_HeldQuiet())
     assert isinstance(model.replay_buffer, HeldReplayBuffer)
     model.learn(1200)
-    assert float(model.log_held_ent_coef.detach()) > 0.0 > float(model.log_ent_coef.detach())
+    assert float(model.log_held_ent_coef.detach()) < float(model.log_ent_coef.detach()) - 1.0
     obs = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (256, 6)).astype(np.float32))
-    log_std = model.actor.get_action_dist_params(obs)[1].detach().mean(dim=1)
     held = obs[:, 0] > 0
-    assert float(log_std[held].mean()) > float(log_std[~held].mean()) + 0.1
+    with torch.no_grad():
+        log_std = model.actor.get_action_dist_params(obs)[1].mean(dim=1)
+        entropy = -torch.stack([per_dimension_log_prob(model.actor, obs)[1].sum(dim=1) for _ in range(32)]).mean(0)
+    assert float(log_std[held].mean()) < float(log_std[~held].mean()) - 0.5
+    assert float(entropy[held].mean()) < float(entropy[~held].mean()) - 1.5
 
 
 def test_grip_and_held_temperatures_together_survive_save_and_load(tmp_path):
