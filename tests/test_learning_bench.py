@@ -20,8 +20,11 @@ def test_sac_update_benchmark_measures_each_setting():
     default = result["visual_glibc_default_heap"]
     assert default["heap"] == "glibc default"
     assert set(default["ms_per_update"]) == set(result["visual"]["ms_per_update"])
-    for name, faults in result["visual"]["page_faults_per_update"].items():
-        assert faults < default["page_faults_per_update"][name] / 4, name
+    # summed over the settings: one setting's glibc-default run can fault nothing in a 2-update sample (seen on CI)
+    faults, default_faults = result["visual"]["page_faults_per_update"], default["page_faults_per_update"]
+    assert sum(faults.values()) < sum(default_faults.values()) / 4
+    for name in faults:
+        assert faults[name] <= default_faults[name] / 4, name
     with pytest.raises(ValueError, match="repeats"):
         sac_updates(repeats=0)
 
