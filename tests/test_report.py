@@ -108,3 +108,21 @@ def test_seed_bands_cover_only_the_steps_every_seed_logged():
     assert list(grid) == [1000.0] and list(mean) == [0.5]
     assert _band([(np.array([0.0, 500]), np.ones(2)), (np.array([1000.0, 2000]), np.ones(2))]) is None  # disjoint
     assert _band([(np.zeros(0), np.zeros(0))]) is None
+
+
+def test_median_time_to_threshold_counts_a_run_that_never_got_there_as_the_latest(tmp_path):
+    # 50 steps per episode, W 50k = 1,000 episodes: seeds 0 and 1 sustain 0.95 after 100 and 300 failures, seed 2
+    # never succeeds; the median seed of three is seed 1, whatever seed 2 would have needed
+    runs = [_run(tmp_path, f"s{seed}", "latent_env", seed, [0] * lead + [1] * (1500 - lead))
+            for seed, lead in ((0, 100), (1, 300), (2, 1500))]
+    result = report(runs, tmp_path / "report", window=100, log_every=1000)
+    n = {r["seed"]: r["N_0.95_W50k"] for r in result["runs"]}
+    assert n[0] < n[1] and n[2] is None
+    sustained = result["variants"]["latent_env"]["N_0.95_W50k"]
+    assert sustained["reached"] == "2/3" and sustained["median"] == n[1]
+    assert f"(2/3 seeds, median {n[1] / 1e6:.3f}M)" in (tmp_path / "report" / "summary.md").read_text()
+    # with only one of three there, the median run never reached it
+    one = report([runs[0], runs[2], _run(tmp_path, "s3", "latent_env", 3, [0] * 1500)], tmp_path / "one",
+                 window=100, log_every=1000)
+    assert one["variants"]["latent_env"]["N_0.95_W50k"]["reached"] == "1/3"
+    assert one["variants"]["latent_env"]["N_0.95_W50k"]["median"] is None

@@ -116,6 +116,14 @@ def _last_step(run: Path, episodes) -> float:
     return float(episodes["step"][-1])
 
 
+def _median_counting_unreached(values: list) -> float | None:
+    """Median across seeds of a time to threshold, a run that never reached it counting as later than every run that
+    did (the issue's "median of 3 seeds"): defined while the median run reached it, None otherwise."""
+    ordered = sorted(v if v is not None and math.isfinite(v) else math.inf for v in values)
+    middle = ordered[(len(ordered) - 1) // 2: len(ordered) // 2 + 1]
+    return float(np.mean(middle)) if all(math.isfinite(v) for v in middle) else None
+
+
 def _aggregate(rows: list[dict]) -> dict:
     """Per column: mean, std and a bootstrap 95 % interval across seeds; N columns also count the runs reaching it."""
     out = {"variant": rows[0]["variant"], "seeds": len(rows)}
@@ -128,7 +136,7 @@ def _aggregate(rows: list[dict]) -> dict:
                  "per_seed": values}
         if column.startswith("N_"):
             entry["reached"] = f"{len(finite)}/{len(values)}"
-            entry["median"] = float(np.median(finite)) if len(finite) == len(values) else None
+            entry["median"] = _median_counting_unreached(values)
         out[column] = entry
     return out
 
@@ -143,7 +151,8 @@ def _cell(entry: dict, column: str) -> str:
         lo, hi = (v / scale for v in entry["ci95"])
         text += f" [{lo:.3f}, {hi:.3f}]"
     if column.startswith("N_") and entry["reached"] != f"{len(entry['per_seed'])}/{len(entry['per_seed'])}":
-        text += f" ({entry['reached']} seeds)"
+        median = "" if entry["median"] is None else f", median {entry['median'] / scale:.3f}{unit}"
+        text += f" ({entry['reached']} seeds{median})"
     return text
 
 
