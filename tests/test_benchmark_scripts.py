@@ -246,3 +246,14 @@ def test_diagnostics_rebuild_the_runs_observation(tmp_path, tiny_state_run):
     config, _, env = load_run(str(run))
     assert config.p_transform == "symlog" and env.p_transform == "symlog"
     env.close()
+
+
+def test_frozen_critic_benchmark_finds_both_ways_bit_identical_and_refuses_bad_counts():
+    result = json.loads(_script("frozen_critic.py", "--repeats", 1, "--updates", 1, "--check-updates", 2,
+                                "--no-visual").stdout)
+    assert [(row["learner"], row["torch_threads"]) for row in result["rows"]] == [
+        ("split_entropy_sac_held_target_mlp", 1), ("split_entropy_sac_held_target_mlp", 2)]
+    assert all(row["bit_identical_after_check_updates"] is True for row in result["rows"])
+    assert all(row["median_ms_per_update"]["frozen"] > 0 for row in result["rows"])
+    bad = _script("frozen_critic.py", "--updates", 0, check=False)
+    assert bad.returncode != 0 and "--updates must be >= 1, got 0" in bad.stderr

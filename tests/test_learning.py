@@ -527,9 +527,16 @@ def test_visual_update_trains_one_shared_cnn_through_the_critic_loss(tmp_path):
                "actor": model.actor.latent_pi}
     before = {k: [p.detach().clone() for p in m.parameters()] for k, m in modules.items()}
     model.set_logger(configure(None, []))
+    critic_gradients = {id(p): 0 for q_net in model.critic.q_networks for p in q_net.parameters()}
+    for q_net in model.critic.q_networks:
+        for p in q_net.parameters():
+            p.register_post_accumulate_grad_hook(
+                lambda p: critic_gradients.__setitem__(id(p), critic_gradients[id(p)] + 1))
     model.train(gradient_steps=3, batch_size=16)
     for key, module in modules.items():  # the target CNN follows by Polyak averaging
         assert all(not torch.equal(a, b) for a, b in zip(before[key], module.parameters())), key
+    # the Q networks' weights take the critic loss's gradient only: the actor loss reads them frozen
+    assert set(critic_gradients.values()) == {3}
 
 
 def test_random_shift_crops_each_edge_padded_image_at_its_own_offset():

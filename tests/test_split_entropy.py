@@ -264,3 +264,41 @@ def test_held_target_in_a_training_run_resumes_and_labels_it(tmp_path):
 def test_bad_held_target_entropy_is_refused(options, match):
     with pytest.raises(ValueError, match=match):
         TrainConfig(**options)
+
+
+def _critic_gradient_counts(model) -> dict[int, int]:
+    """Per critic Q-network parameter, how many gradients autograd accumulates into it (counted from now on)."""
+    counts: dict[int, int] = {}
+    for q_net in model.critic.q_networks:
+        for p in q_net.parameters():
+            counts[id(p)] = 0
+            p.register_post_accumulate_grad_hook(lambda p: counts.__setitem__(id(p), counts[id(p)] + 1))
+    return counts
+
+
+def test_actor_loss_takes_no_critic_weight_gradients_and_still_trains_the_actor():
+    """The critics' weights get one gradient per update (their own loss's), none from the actor loss, whose gradient
+    reaches the actor through the critics' inputs; the critics are trainable again after the update."""
+    from stable_baselines3.common.logger import configure
+
+    model = _model(held_target_entropy=-3.0, env=_HeldNoise())
+    model.learn(100)  # fills the replay past learning_starts
+    model.set_logger(configure(None, []))
+    counts = _critic_gradient_counts(model)
+    actor_before = [p.detach().clone() for p in model.actor.parameters()]
+    model.train(gradient_steps=3, batch_size=32)
+    assert counts and set(counts.values()) == {3}
+    assert all(p.requires_grad for q_net in model.critic.q_networks for p in q_net.parameters())
+    assert all(not torch.equal(a, b) for a, b in zip(actor_before, model.actor.parameters()))
+
+
+def test_frozen_restores_only_what_it_froze_even_on_error():
+    from adaptgrasp.learning.frozen import frozen
+
+    a, b = torch.nn.Linear(2, 2), torch.nn.Linear(2, 2)
+    b.bias.requires_grad_(False)
+    with pytest.raises(RuntimeError, match="inside"):
+        with frozen(a, b):
+            assert not any(p.requires_grad for p in [*a.parameters(), *b.parameters()])
+            raise RuntimeError("inside")
+    assert all(p.requires_grad for p in a.parameters()) and b.weight.requires_grad and not b.bias.requires_grad

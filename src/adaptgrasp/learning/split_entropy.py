@@ -22,6 +22,8 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.utils import polyak_update
 
+from adaptgrasp.learning.frozen import frozen
+
 SQUASH_EPS = 1e-6
 """SB3's SquashedDiagGaussianDistribution epsilon in log(1 - tanh(u)^2 + eps)."""
 
@@ -206,7 +208,8 @@ class SplitEntropySAC(SAC):
             critic_loss.backward()
             self.critic.optimizer.step()
 
-            q_pi = torch.cat(self.critic(data.observations, actions_pi), dim=1)
+            with frozen(*self.critic.q_networks):  # the actor's gradient only: the critics' would be discarded
+                q_pi = torch.cat(self.critic(data.observations, actions_pi), dim=1)
             actor_loss = (self._entropy_term(log_prob, coefs) - torch.min(q_pi, dim=1, keepdim=True).values).mean()
             logs["actor_loss"].append(actor_loss.item())
             self.actor.optimizer.zero_grad()

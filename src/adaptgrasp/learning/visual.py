@@ -30,6 +30,8 @@ from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, MultiInputP
 from torch import nn
 from torch.nn import functional as F
 
+from adaptgrasp.learning.frozen import frozen
+
 
 class SnapshotCNN(BaseFeaturesExtractor):
     """v_0 = CNN(image) (d_v features) concatenated with p_t. SB3 scales the uint8 image space to [0, 1] first."""
@@ -246,7 +248,8 @@ class SnapshotSAC(SAC):
             critic_loss.backward()
             self.critic.optimizer.step()
 
-            q_pi = torch.cat(self._q(self.critic, encoder.join(v_fixed, p), actions_pi), dim=1)
+            with frozen(*self.critic.q_networks):  # the actor's gradient only: the critics' would be discarded
+                q_pi = torch.cat(self._q(self.critic, encoder.join(v_fixed, p), actions_pi), dim=1)
             actor_loss = (ent_coef * log_prob - torch.min(q_pi, dim=1, keepdim=True).values).mean()
             actor_losses.append(actor_loss.item())
             self.actor.optimizer.zero_grad()
