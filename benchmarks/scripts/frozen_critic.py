@@ -26,7 +26,7 @@ from gymnasium import spaces
 from stable_baselines3.common.logger import configure
 
 from adaptgrasp.learning import split_entropy, visual
-from adaptgrasp.learning.bench import _spaces_only_env
+from adaptgrasp.learning.bench import _spaces_only_env, visual_model
 from adaptgrasp.learning.frozen import frozen
 from adaptgrasp.sim.bench import machine
 
@@ -50,24 +50,7 @@ def _mlp_model(seed: int):
 
 
 def _visual_model(seed: int):
-    from adaptgrasp.learning.variants import IMAGE_SIZE
-
-    rng = np.random.default_rng(seed)
-    space = spaces.Dict({"image": spaces.Box(0, 255, (4, IMAGE_SIZE, IMAGE_SIZE), np.uint8),
-                         "p": spaces.Box(-np.inf, np.inf, (5,), np.float32)})
-    model = visual.SnapshotSAC(
-        visual.SnapshotSACPolicy, _spaces_only_env(space, 4), batch_size=256, buffer_size=10_000, learning_starts=0,
-        gamma=0.9, tau=0.01, ent_coef="auto", device="cpu", seed=seed, replay_buffer_class=visual.SnapshotReplayBuffer,
-        policy_kwargs={"net_arch": [256, 256], "optimizer_kwargs": {"fused": True},
-                       "features_extractor_class": visual.SnapshotCNN,
-                       "features_extractor_kwargs": {"features_dim": 32}})
-    episodes = [rng.integers(0, 256, (1, 4, IMAGE_SIZE, IMAGE_SIZE), dtype=np.uint8) for _ in range(80)]
-    for i in range(2_000):  # 80 episodes of 25 transitions
-        obs = {"image": episodes[i // 25], "p": rng.uniform(-1, 1, (1, 5)).astype(np.float32)}
-        nxt = {"image": episodes[i // 25], "p": rng.uniform(-1, 1, (1, 5)).astype(np.float32)}
-        model.replay_buffer.add(obs, nxt, rng.uniform(-1, 1, (1, 4)), rng.normal(size=1), np.array([i % 25 == 24]),
-                                [{}])
-    return model
+    return visual_model(visual.SnapshotSAC, visual.SnapshotSACPolicy, seed)
 
 
 def _train(model, module, freeze: bool, updates: int) -> float:

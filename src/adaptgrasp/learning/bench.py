@@ -161,22 +161,43 @@ def sac_updates(repeats: int = 5, updates: int = 80, obs_dim: int = 45, seed: in
     return result
 
 
+def visual_model(learner, policy, seed: int = 0, **extra):
+    """A visual-variant learner (64 x 64 RGB-D snapshot, 256 x 256, batch 256, fused Adam) on a replay buffer of 80
+    synthetic episodes of 25 transitions, one snapshot each: what the update benchmarks time."""
+    from gymnasium import spaces
+
+    from adaptgrasp.learning.variants import IMAGE_SIZE
+    from adaptgrasp.learning.visual import SnapshotCNN, SnapshotReplayBuffer
+
+    space = spaces.Dict({"image": spaces.Box(0, 255, (4, IMAGE_SIZE, IMAGE_SIZE), np.uint8),
+                         "p": spaces.Box(-np.inf, np.inf, (5,), np.float32)})
+    rng = np.random.default_rng(seed)
+    episodes = [rng.integers(0, 256, (1, 4, IMAGE_SIZE, IMAGE_SIZE), dtype=np.uint8) for _ in range(80)]
+    model = learner(policy, _spaces_only_env(space, 4), batch_size=256, buffer_size=10_000, learning_starts=0,
+                    gamma=0.8, tau=0.01, ent_coef="auto", device="cpu", seed=seed,
+                    replay_buffer_class=SnapshotReplayBuffer, **extra,
+                    policy_kwargs={"net_arch": [256, 256], "optimizer_kwargs": {"fused": True},
+                                   "features_extractor_class": SnapshotCNN,
+                                   "features_extractor_kwargs": {"features_dim": 32}})
+    for i in range(2_000):
+        obs = {"image": episodes[i // 25], "p": rng.uniform(-1, 1, (1, 5)).astype(np.float32)}
+        nxt = {"image": episodes[i // 25], "p": rng.uniform(-1, 1, (1, 5)).astype(np.float32)}
+        model.replay_buffer.add(obs, nxt, rng.uniform(-1, 1, (1, 4)), rng.normal(size=1),
+                                np.array([i % 25 == 24]), [{}])
+    return model
+
+
 def visual_updates(repeats: int, updates: int, seed: int = 0, keep_heap: bool = True) -> dict:
     """ms per update of the visual variant (64 x 64 RGB-D snapshot, fused Adam, 2 torch threads): SB3's SAC with its
     separate actor and critic CNNs against `SnapshotSAC` (one CNN, trained by the critic loss), on the same replay
     contents; with page faults per update and the kernel's share of CPU time. keep_heap: `keep_freed_memory` first,
     as visual training does (it holds for the rest of the process: `sac_updates` runs each setting in its own)."""
     import torch
-    from gymnasium import spaces
     from stable_baselines3 import SAC
 
     from adaptgrasp.learning.variants import IMAGE_SIZE
-    from adaptgrasp.learning.visual import SnapshotCNN, SnapshotReplayBuffer, SnapshotSAC, SnapshotSACPolicy
+    from adaptgrasp.learning.visual import SnapshotSAC, SnapshotSACPolicy
 
-    space = spaces.Dict({"image": spaces.Box(0, 255, (4, IMAGE_SIZE, IMAGE_SIZE), np.uint8),
-                         "p": spaces.Box(-np.inf, np.inf, (5,), np.float32)})
-    rng = np.random.default_rng(seed)
-    episodes = [rng.integers(0, 256, (1, 4, IMAGE_SIZE, IMAGE_SIZE), dtype=np.uint8) for _ in range(80)]
     if keep_heap:
         keep_freed_memory()
     torch.set_num_threads(2)
@@ -187,17 +208,7 @@ def visual_updates(repeats: int, updates: int, seed: int = 0, keep_heap: bool = 
                                          ("snapshot_sac_one_cnn", SnapshotSAC, SnapshotSACPolicy, {}),
                                          ("snapshot_sac_one_cnn_image_shift4", SnapshotSAC, SnapshotSACPolicy,
                                           {"image_shift": 4})):
-        model = learner(policy, _spaces_only_env(space, 4), batch_size=256, buffer_size=10_000, learning_starts=0,
-                        gamma=0.8, tau=0.01, ent_coef="auto", device="cpu", seed=seed,
-                        replay_buffer_class=SnapshotReplayBuffer, **extra,
-                        policy_kwargs={"net_arch": [256, 256], "optimizer_kwargs": {"fused": True},
-                                       "features_extractor_class": SnapshotCNN,
-                                       "features_extractor_kwargs": {"features_dim": 32}})
-        for i in range(2_000):  # 80 episodes of 25 transitions
-            obs = {"image": episodes[i // 25], "p": rng.uniform(-1, 1, (1, 5)).astype(np.float32)}
-            nxt = {"image": episodes[i // 25], "p": rng.uniform(-1, 1, (1, 5)).astype(np.float32)}
-            model.replay_buffer.add(obs, nxt, rng.uniform(-1, 1, (1, 4)), rng.normal(size=1),
-                                    np.array([i % 25 == 24]), [{}])
+        model = visual_model(learner, policy, seed, **extra)
         timing = _time_updates(model, repeats, updates)
         result["ms_per_update"][name] = timing["ms"]
         result["page_faults_per_update"][name] = timing["page_faults"]
