@@ -257,3 +257,19 @@ def test_frozen_critic_benchmark_finds_both_ways_bit_identical_and_refuses_bad_c
     assert all(row["median_ms_per_update"]["frozen"] > 0 for row in result["rows"])
     bad = _script("frozen_critic.py", "--updates", 0, check=False)
     assert bad.returncode != 0 and "--updates must be >= 1, got 0" in bad.stderr
+
+
+def test_update_floor_counts_the_updates_matrix_products_and_their_flops():
+    result = json.loads(_script("update_floor.py", "--updates", 2, "--repeats", 1, "--gemm-repeats", 2).stdout)
+    assert [row["torch_threads"] for row in result["rows"]] == [1, 2]
+    for row in result["rows"]:
+        # per update, 256 x 256 hidden layers: the two critics and their targets, the actor twice, and the backward
+        # passes of the critic loss and the actor loss; every product lands in the table with its FLOPs
+        big = [g for g in row["gemms"] if g["input_shapes"][-2:] == [[256, 256], [256, 256]]]
+        assert sum(g["calls_per_update"] for g in big) == 16
+        flops = sum(g["calls_per_update"] * 2 * np.prod(g["input_shapes"][-2]) * g["input_shapes"][-1][-1]
+                    for g in row["gemms"])
+        assert abs(flops / 1e9 - row["gemm_gflop_per_update"]) < 1e-3
+        assert 0 < row["gemm_ms_per_update_at_measured_speed"] and 0 < row["update_ms_median"]
+    bad = _script("update_floor.py", "--gemm-repeats", 0, check=False)
+    assert bad.returncode != 0 and "--gemm-repeats must be >= 1, got 0" in bad.stderr

@@ -22,11 +22,10 @@ import time
 
 import numpy as np
 import torch
-from gymnasium import spaces
 from stable_baselines3.common.logger import configure
 
 from adaptgrasp.learning import split_entropy, visual
-from adaptgrasp.learning.bench import _spaces_only_env, visual_model
+from adaptgrasp.learning.bench import split_entropy_model, visual_model
 from adaptgrasp.learning.frozen import frozen
 from adaptgrasp.sim.bench import machine
 
@@ -34,19 +33,6 @@ from adaptgrasp.sim.bench import machine
 @contextlib.contextmanager
 def _not_frozen(*modules):
     yield
-
-
-def _mlp_model(seed: int):
-    rng = np.random.default_rng(seed)
-    space = spaces.Box(-1.0, 1.0, (45,), np.float32)
-    model = split_entropy.SplitEntropySAC(
-        "MlpPolicy", _spaces_only_env(space, 4), batch_size=256, buffer_size=10_000, learning_starts=0, gamma=0.9,
-        tau=0.01, ent_coef="auto", device="cpu", seed=seed, held_target_entropy=-3.0,
-        policy_kwargs={"net_arch": [256, 256], "optimizer_kwargs": {"fused": True}})
-    for _ in range(2_000):
-        model.replay_buffer.add(rng.uniform(-1, 1, (1, 45)), rng.uniform(-1, 1, (1, 45)), rng.uniform(-1, 1, (1, 4)),
-                                rng.normal(size=1), np.array([False]), [{"is_grasped": bool(rng.random() < 0.3)}])
-    return model
 
 
 def _visual_model(seed: int):
@@ -126,8 +112,8 @@ def main() -> None:
     for field in ("repeats", "updates", "check_updates"):
         if getattr(args, field) < 1:
             parser.error(f"--{field.replace('_', '-')} must be >= 1, got {getattr(args, field)}")
-    settings = [("split_entropy_sac_held_target_mlp", _mlp_model, split_entropy, 1, args.updates),
-                ("split_entropy_sac_held_target_mlp", _mlp_model, split_entropy, 2, args.updates)]
+    settings = [("split_entropy_sac_held_target_mlp", split_entropy_model, split_entropy, 1, args.updates),
+                ("split_entropy_sac_held_target_mlp", split_entropy_model, split_entropy, 2, args.updates)]
     if not args.no_visual:
         settings.append(("snapshot_sac_visual", _visual_model, visual, 2, max(1, args.updates // 8)))
     rows = [compare(name, build, module, threads, args.repeats, updates, args.check_updates)

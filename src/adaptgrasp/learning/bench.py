@@ -161,6 +161,26 @@ def sac_updates(repeats: int = 5, updates: int = 80, obs_dim: int = 45, seed: in
     return result
 
 
+def split_entropy_model(seed: int = 0, obs_dim: int = 45):
+    """The x1 arm's learner (`SplitEntropySAC` with a held target of -3, 256 x 256, batch 256, fused Adam) on a replay
+    buffer of 2,000 synthetic transitions, 30 % of them held: what the MLP update benchmarks time."""
+    from gymnasium import spaces
+
+    from adaptgrasp.learning.split_entropy import SplitEntropySAC
+
+    rng = np.random.default_rng(seed)
+    space = spaces.Box(-1.0, 1.0, (obs_dim,), np.float32)
+    model = SplitEntropySAC(
+        "MlpPolicy", _spaces_only_env(space, 4), batch_size=256, buffer_size=10_000, learning_starts=0, gamma=0.9,
+        tau=0.01, ent_coef="auto", device="cpu", seed=seed, held_target_entropy=-3.0,
+        policy_kwargs={"net_arch": [256, 256], "optimizer_kwargs": {"fused": True}})
+    for _ in range(2_000):
+        model.replay_buffer.add(rng.uniform(-1, 1, (1, obs_dim)), rng.uniform(-1, 1, (1, obs_dim)),
+                                rng.uniform(-1, 1, (1, 4)), rng.normal(size=1), np.array([False]),
+                                [{"is_grasped": bool(rng.random() < 0.3)}])
+    return model
+
+
 def visual_model(learner, policy, seed: int = 0, **extra):
     """A visual-variant learner (64 x 64 RGB-D snapshot, 256 x 256, batch 256, fused Adam) on a replay buffer of 80
     synthetic episodes of 25 transitions, one snapshot each: what the update benchmarks time."""
