@@ -273,3 +273,22 @@ def test_update_floor_counts_the_updates_matrix_products_and_their_flops():
         assert 0 < row["gemm_ms_per_update_at_measured_speed"] and 0 < row["update_ms_median"]
     bad = _script("update_floor.py", "--gemm-repeats", 0, check=False)
     assert bad.returncode != 0 and "--gemm-repeats must be >= 1, got 0" in bad.stderr
+
+
+def test_overlap_speed_resumes_copies_of_a_run_each_way_and_leaves_the_run_alone(tmp_path):
+    from adaptgrasp.learning.config import TaskOptions, TrainConfig
+    from adaptgrasp.learning.train import train
+
+    run = tmp_path / "run"
+    easy = TaskOptions(randomize_physics=False, object_ids=("box/0",), gripper_ids=(0,))
+    train(run, TrainConfig(variant="state", total_steps=200, n_envs=2, gradient_steps=1, learning_starts=100,
+                           batch_size=32, buffer_size=2_000, net_arch=(32, 32), eval_every=200, eval_episodes=1,
+                           checkpoint_every=200, demo_episodes=2, task=easy), progress=False, threads=1)
+    before = sorted((p.relative_to(run), p.stat().st_mtime_ns) for p in run.rglob("*"))
+    result = json.loads(_script("overlap_speed.py", run, "--steps", 40, "--rounds", 1, "--threads", 1).stdout)
+    assert result["resumed_from_step"] == 200 and result["run_label"] == "state"
+    (row,) = result["rows"]
+    assert row["torch_threads"] == 1 and all(len(v) == 1 and v[0] > 0 for v in row["steps_per_s"].values())
+    assert sorted((p.relative_to(run), p.stat().st_mtime_ns) for p in run.rglob("*")) == before
+    bad = _script("overlap_speed.py", tmp_path / "nothing", check=False)
+    assert bad.returncode != 0 and "holds no training run with a checkpoint" in bad.stderr

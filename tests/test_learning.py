@@ -686,3 +686,95 @@ def test_sac_learns_the_easy_state_task(tmp_path):
     summary = train(tmp_path / "run", config, progress=False)
     assert chance["success_once"] == 0.0
     assert summary["final_eval"]["mean_reward"] >= 3 * chance["mean_reward"], (summary, chance)
+
+
+class _RecordingVecEnv:
+    """A VecEnv stand-in that records when the wrapper sends actions and reads results."""
+
+    def __init__(self, events, num_envs=4):
+        from stable_baselines3.common.vec_env import VecEnv
+
+        class Recording(VecEnv):
+            def reset(self):
+                return np.zeros((num_envs, 1), np.float32)
+
+            def step_async(self, actions):
+                events.append("send actions")
+
+            def step_wait(self):
+                events.append("read results")
+                return np.zeros((num_envs, 1), np.float32), np.zeros(num_envs), np.zeros(num_envs, bool), \
+                    [{} for _ in range(num_envs)]
+
+            def close(self):
+                pass
+
+            def get_attr(self, attr_name, indices=None):
+                return [None] * num_envs
+
+            def set_attr(self, attr_name, value, indices=None):
+                pass
+
+            def env_method(self, method_name, *args, indices=None, **kwargs):
+                return [None] * num_envs
+
+            def env_is_wrapped(self, wrapper_class, indices=None):
+                return [False] * num_envs
+
+        self.venv = Recording(num_envs, spaces.Box(-1, 1, (1,), np.float32), spaces.Box(-1, 1, (4,), np.float32))
+
+
+def test_overlapped_updates_run_between_sending_a_steps_actions_and_reading_its_results():
+    from adaptgrasp.learning.train import UpdatesWhileStepping
+
+    events = []
+
+    class Model:  # what the wrapper reads of SB3's SAC
+        num_timesteps, learning_starts, _total_timesteps, batch_size, gradient_steps = 0, 8, 100, 32, 3
+
+        def _update_current_progress_remaining(self, step, total):
+            events.append(f"progress at {step}")
+
+        def train(self, gradient_steps, batch_size):
+            events.append(f"{gradient_steps} updates of {batch_size} after {self.num_timesteps} steps")
+
+    model = Model()
+    env = UpdatesWhileStepping(_RecordingVecEnv(events).venv, gradient_steps=3,
+                               before_updates=lambda step: events.append(f"targets for {step}"))
+    env.attach(model)
+    assert model.gradient_steps == 0  # SB3's own loop does not update a second time
+    for _ in range(3):  # SB3 counts the step after reading its results
+        env.step(np.zeros((4, 4), np.float32))
+        model.num_timesteps += 4
+    # steps 0 -> 4 and 4 -> 8 end at or before learning_starts = 8, as SB3's "num_timesteps > learning_starts"
+    assert events == ["send actions", "read results", "send actions", "read results",
+                      "send actions", "progress at 12", "targets for 12", "3 updates of 32 after 8 steps",
+                      "read results"]
+    env.detach()
+    assert model.gradient_steps == 3
+
+
+def test_overlapped_updates_name_their_arm_update_as_often_and_resume(tmp_path):
+    sequential = TrainConfig(variant="state", total_steps=600, **TINY)
+    overlapped = TrainConfig(variant="state", total_steps=600, overlap_updates=True, **TINY)
+    assert overlapped.label == "state (overlapped updates)" and sequential.label == "state"
+    assert TrainConfig.from_dict({"variant": "state"}).overlap_updates is False  # runs saved before: SB3's order
+    with pytest.raises(ValueError, match="train.overlap_updates must be true or false, got 'yes'"):
+        TrainConfig(overlap_updates="yes")
+    for name, config in (("sequential", sequential), ("a", overlapped), ("b", overlapped)):
+        train(tmp_path / name, config, progress=False, threads=1)
+    models = {name: restore(latest_checkpoint(tmp_path / name)) for name in ("sequential", "a")}
+    assert models["a"].num_timesteps == models["sequential"].num_timesteps == 600
+    assert models["a"]._n_updates == models["sequential"]._n_updates == (600 - 100) // 2  # 1 update per 2-env step
+    assert models["a"].gradient_steps == 1  # saved as configured, not the 0 it runs with
+    # the worker runs beside the updates, yet a seed still trains the same run twice
+    assert _rows(tmp_path / "a" / "episodes.csv") == _rows(tmp_path / "b" / "episodes.csv")
+    a, b = (restore(latest_checkpoint(tmp_path / name)).policy.state_dict() for name in ("a", "b"))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    # and differs from SB3's order only through the updates (the episodes before the first are the same)
+    first = [r for r in _rows(tmp_path / "sequential" / "episodes.csv") if int(r["step"]) <= 100]
+    assert first and _rows(tmp_path / "a" / "episodes.csv")[:len(first)] == first
+    train(tmp_path / "a", TrainConfig(variant="state", total_steps=900, overlap_updates=True, **TINY), resume=True,
+          progress=False, threads=1)
+    resumed = restore(latest_checkpoint(tmp_path / "a"))
+    assert resumed.num_timesteps == 900 and resumed._n_updates == (900 - 100) // 2

@@ -137,6 +137,13 @@ class TrainConfig:
     """Environments, stepped in one worker process beside the learner."""
     gradient_steps: int = 4
     """SAC updates per vectorized step (update-to-data ratio gradient_steps / n_envs)."""
+    overlap_updates: bool = False
+    """Run each vectorized step's SAC updates while the worker process steps the environments, instead of after the
+    step (`learning.train.UpdatesWhileStepping`): the learner stops waiting for the worker, whose share of a run
+    alone's wall clock is ~18 % at 300k. The one change to SAC: a step's updates sample the replay buffer before that
+    step's own transitions are in it (they are sampled from the next step on). Measured on a 2-core AMD EPYC: x1.29
+    steps/s on 1 torch thread, none on 2, where the second thread and the worker share the cores
+    (benchmarks/results/overlap_updates_speed.json). Off: SB3's order, which every measured learning run used."""
     learning_rate: float = 3e-4
     learning_rate_final: float | None = None
     """With lr_decay_from: the learning rate (actor, critics, entropy coefficient) falls linearly from learning_rate
@@ -228,6 +235,8 @@ class TrainConfig:
                                      "image_shift": 0, "lr_decay_from": 0, "target_entropy_from": 0,
                                      "eval_every": 1, "eval_episodes": 1,
                                      "checkpoint_every": 1, "n_steps": 1})
+        if not isinstance(self.overlap_updates, bool):
+            raise ValueError(f"train.overlap_updates must be true or false, got {self.overlap_updates!r}")
         if self.z_encoder not in ("own", "latent"):
             raise ValueError(f"train.z_encoder must be 'own' or 'latent', got {self.z_encoder!r}")
         if self.z_encoder != "own" and self.variant != "latent_env":
@@ -344,6 +353,7 @@ class TrainConfig:
             ([f"held target entropy {h:g}"] if (h := self.held_target_entropy) is not None else []) + \
             ([f"lr to {f:g} from {self.lr_decay_from / 1000:g}k"] if (f := self.learning_rate_final) else []) + \
             ([f"{self.n_steps}-step returns"] if self.n_steps != 1 else []) + \
+            (["overlapped updates"] if self.overlap_updates else []) + \
             ([f"precision reward {self.task.precision_reward:g}"] if self.task.precision_reward else []) + \
             ([f"grasp precision reward {w:g}"] if (w := self.task.grasp_precision_reward) else []) + \
             ([f"touch penalty {w:g}"] if (w := self.task.touch_penalty) else []) + \

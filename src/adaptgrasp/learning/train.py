@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import FloatSchedule
+from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from adaptgrasp.learning.config import TrainConfig
 from adaptgrasp.learning.heap import keep_freed_memory
@@ -243,6 +244,44 @@ def latest_checkpoint(out) -> Path | None:
     return path if (path / "state.json").exists() else None
 
 
+class UpdatesWhileStepping(VecEnvWrapper):
+    """The learner's SAC updates of each vectorized step, run between sending that step's actions to the worker
+    process and reading its results (TrainConfig.overlap_updates), so the two processes work at once.
+
+    SB3's loop steps the environments, stores the transitions and then updates; here the step's updates come first,
+    on the buffer without the step's transitions, with the same learning rate, entropy target and start condition
+    they would have after it (set for the step they belong to). The model's own gradient_steps is 0 meanwhile, so
+    SB3's loop does not update a second time; `attach` sets it, `detach` puts it back."""
+
+    def __init__(self, venv, gradient_steps: int, before_updates=None):
+        super().__init__(venv)
+        self.gradient_steps = gradient_steps
+        self.before_updates = before_updates  # called with the step the updates belong to
+        self.model = None
+
+    def attach(self, model) -> None:
+        self.model, model.gradient_steps = model, 0
+
+    def detach(self) -> None:
+        if self.model is not None:
+            self.model.gradient_steps = self.gradient_steps
+            self.model = None
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_wait(self):
+        model = self.model
+        if model is not None:
+            step = model.num_timesteps + self.num_envs  # the count SB3 reaches once this step's results are in
+            if step > model.learning_starts:
+                model._update_current_progress_remaining(step, model._total_timesteps)  # the learning rate's
+                if self.before_updates is not None:
+                    self.before_updates(step)
+                model.train(gradient_steps=self.gradient_steps, batch_size=model.batch_size)
+        return self.venv.step_wait()
+
+
 class _Monitor(BaseCallback):
     """Episode log, progress bar (steps/s, success of the last 100 episodes, ETA), evaluation and checkpoints."""
 
@@ -362,8 +401,18 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
         for name in ("episodes.csv", "eval.csv"):
             (out / name).unlink(missing_ok=True)
     env = make_vec_env(config, env_seed)
+    if config.overlap_updates:
+        entropy_dims = entropy_dimensions(config, int(np.prod(env.action_space.shape)))
+
+        def before_updates(step: int) -> None:  # the entropy target of the step, as _Monitor sets it after one
+            if config.target_entropy_final is not None:
+                model.target_entropy = target_entropy_at(config, step) * entropy_dims
+
+        env = UpdatesWhileStepping(env, config.gradient_steps, before_updates)
     try:
         model = restore(checkpoint, env) if checkpoint is not None else build_model(config, env)
+        if config.overlap_updates:
+            env.attach(model)
         if checkpoint is not None and config.learning_rate_final is not None:
             # the saved decay ends at the saved run's total_steps; one extended by --total-steps ends at its new one
             model.learning_rate = learning_rate_schedule(config)  # what SB3 saves, and rebuilds lr_schedule from
@@ -382,7 +431,11 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
         started = time.perf_counter()
         if remaining > 0:
             monitor = _Monitor(config, out, progress, episodes_done)
-            model.learn(total_timesteps=remaining, callback=monitor, log_interval=20, reset_num_timesteps=False)
+            try:
+                model.learn(total_timesteps=remaining, callback=monitor, log_interval=20, reset_num_timesteps=False)
+            finally:
+                if config.overlap_updates:
+                    env.detach()  # the saved model's gradient_steps as configured
             monitor.save()  # the final state, after the last update
         wall = time.perf_counter() - started
         (out / "final").mkdir(exist_ok=True)
