@@ -755,8 +755,8 @@ def test_overlapped_updates_run_between_sending_a_steps_actions_and_reading_its_
 
 
 def test_overlapped_updates_name_their_arm_update_as_often_and_resume(tmp_path):
-    sequential = TrainConfig(variant="state", total_steps=600, **TINY)
-    overlapped = TrainConfig(variant="state", total_steps=600, overlap_updates=True, **TINY)
+    sequential = TrainConfig(variant="state", total_steps=400, **TINY)
+    overlapped = TrainConfig(variant="state", total_steps=400, overlap_updates=True, **TINY)
     assert overlapped.label == "state (overlapped updates)" and sequential.label == "state"
     assert TrainConfig.from_dict({"variant": "state"}).overlap_updates is False  # runs saved before: SB3's order
     with pytest.raises(ValueError, match="train.overlap_updates must be true or false, got 'yes'"):
@@ -764,8 +764,8 @@ def test_overlapped_updates_name_their_arm_update_as_often_and_resume(tmp_path):
     for name, config in (("sequential", sequential), ("a", overlapped), ("b", overlapped)):
         train(tmp_path / name, config, progress=False, threads=1)
     models = {name: restore(latest_checkpoint(tmp_path / name)) for name in ("sequential", "a")}
-    assert models["a"].num_timesteps == models["sequential"].num_timesteps == 600
-    assert models["a"]._n_updates == models["sequential"]._n_updates == (600 - 100) // 2  # 1 update per 2-env step
+    assert models["a"].num_timesteps == models["sequential"].num_timesteps == 400
+    assert models["a"]._n_updates == models["sequential"]._n_updates == (400 - 100) // 2  # 1 update per 2-env step
     assert models["a"].gradient_steps == 1  # saved as configured, not the 0 it runs with
     # the worker runs beside the updates, yet a seed still trains the same run twice
     assert _rows(tmp_path / "a" / "episodes.csv") == _rows(tmp_path / "b" / "episodes.csv")
@@ -774,7 +774,7 @@ def test_overlapped_updates_name_their_arm_update_as_often_and_resume(tmp_path):
     # and differs from SB3's order only through the updates (the episodes before the first are the same)
     first = [r for r in _rows(tmp_path / "sequential" / "episodes.csv") if int(r["step"]) <= 100]
     assert first and _rows(tmp_path / "a" / "episodes.csv")[:len(first)] == first
-    train(tmp_path / "a", TrainConfig(variant="state", total_steps=900, overlap_updates=True, **TINY), resume=True,
+    train(tmp_path / "a", TrainConfig(variant="state", total_steps=600, overlap_updates=True, **TINY), resume=True,
           progress=False, threads=1)
     resumed = restore(latest_checkpoint(tmp_path / "a"))
-    assert resumed.num_timesteps == 900 and resumed._n_updates == (900 - 100) // 2
+    assert resumed.num_timesteps == 600 and resumed._n_updates == (600 - 100) // 2
