@@ -26,8 +26,8 @@ def test_plan_validates_its_inputs(tmp_path):
     x1 = [c for _, c in plan("targets-x1", tmp_path)["runs"]]
     assert [(c.variant, c.seed, c.total_steps) for c in x1] == [("latent_env", s, 300_000) for s in (0, 1, 2)]
     assert {c.label for c in x1} == {"latent_env (p_t symlog, target entropy -1 to -3 from 100k, held target entropy "
-                                     "-3, lr to 3e-05 from 100k, grasp precision reward 2, touch penalty 0.5, "
-                                     "closing descent penalty 1)"}
+                                     "-3, lr to 3e-05 from 100k, grasp precision reward 2, touch penalty 1.5, "
+                                     "closing descent penalty 3)"}
 
 
 def test_reproduce_smoke_end_to_end(tmp_path, capsys):

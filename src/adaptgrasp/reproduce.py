@@ -75,22 +75,20 @@ PRESETS = {
     "targets-x1": Preset(
         variants=("latent_env",), seeds=(0, 1, 2),
         steps={v: 300_000 for v in VARIANTS},
-        train={"task": TaskOptions(grasp_precision_reward=2.0, touch_penalty=0.5, closing_descent_penalty=1.0),
+        train={"task": TaskOptions(grasp_precision_reward=2.0, touch_penalty=1.5, closing_descent_penalty=3.0),
                "learning_rate_final": 3e-5, "lr_decay_from": 100_000, "p_transform": "symlog",
                "held_target_entropy": -3.0, "target_entropy_final": -3.0, "target_entropy_from": 100_000},
         grammar=None,
         description="the arm nearest issue 4's targets on the benchmark as specified (grip x1; benchmarks/results/"
-                    "learning_held_and_falling_entropy_x1_symlog_stacked_lr_300k.json and "
-                    "learning_held_and_falling_entropy_x1_seeds_3_to_5_300k.json): sustained 0.95 with W 50k on 2/3 "
-                    "of seeds 0-2 (median 153k) and on 5/6 of seeds 0-5 (median 213k), training success over the "
-                    "last 100k 0.968-0.978 (mean of 6 seeds 0.974, under the 0.98 target). latent_env x 3 seeds at "
-                    "300k with --grasp-precision-reward 2 --touch-penalty 0.5 --closing-descent-penalty 1.0, p_t on "
-                    "a log scale (--p-transform symlog), the learning rate decayed linearly from 3e-4 at 100k to "
-                    "3e-5 at 300k, the held states' own entropy target (--held-target-entropy -3) and the free "
-                    "states' falling from -1 to -3 per dimension over 100k-300k. On the AMD EPYC ~2.1 h with "
-                    "--parallel 3 (118-128 min measured for three side by side), ~2.9 h with the default two "
-                    "(estimated: a pair at ~50 steps/s each, then one alone at ~70), plus ~20 min for the grammar fit "
-                    "when it is missing",
+                    "learning_stronger_approach_penalties_x1_300k.json): sustained 0.95 with W 50k on 3/3 seeds "
+                    "(median 140k), training success over the last 100k 0.9815 / 0.9788 / 0.9809 (mean 0.9804, at "
+                    "the 0.98 target). latent_env x 3 seeds at 300k with --grasp-precision-reward 2 --touch-penalty "
+                    "1.5 --closing-descent-penalty 3.0, p_t on a log scale (--p-transform symlog), the learning rate "
+                    "decayed linearly from 3e-4 at 100k to 3e-5 at 300k, the held states' own entropy target "
+                    "(--held-target-entropy -3) and the free states' falling from -1 to -3 per dimension over "
+                    "100k-300k. On the AMD EPYC ~2 h with --parallel 3 (~112 min measured for three side by side), "
+                    "~2.9 h with the default two (estimated: a pair at ~50 steps/s each, then one alone at ~70), "
+                    "plus ~20 min for the grammar fit when it is missing",
     ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
