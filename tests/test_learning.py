@@ -688,40 +688,38 @@ def test_sac_learns_the_easy_state_task(tmp_path):
     assert summary["final_eval"]["mean_reward"] >= 3 * chance["mean_reward"], (summary, chance)
 
 
-class _RecordingVecEnv:
+def _recording_vec_env(events, num_envs=4):
     """A VecEnv stand-in that records when the wrapper sends actions and reads results."""
+    from stable_baselines3.common.vec_env import VecEnv
 
-    def __init__(self, events, num_envs=4):
-        from stable_baselines3.common.vec_env import VecEnv
+    class Recording(VecEnv):
+        def reset(self):
+            return np.zeros((num_envs, 1), np.float32)
 
-        class Recording(VecEnv):
-            def reset(self):
-                return np.zeros((num_envs, 1), np.float32)
+        def step_async(self, actions):
+            events.append("send actions")
 
-            def step_async(self, actions):
-                events.append("send actions")
+        def step_wait(self):
+            events.append("read results")
+            return np.zeros((num_envs, 1), np.float32), np.zeros(num_envs), np.zeros(num_envs, bool), \
+                [{} for _ in range(num_envs)]
 
-            def step_wait(self):
-                events.append("read results")
-                return np.zeros((num_envs, 1), np.float32), np.zeros(num_envs), np.zeros(num_envs, bool), \
-                    [{} for _ in range(num_envs)]
+        def close(self):
+            pass
 
-            def close(self):
-                pass
+        def get_attr(self, attr_name, indices=None):
+            return [None] * num_envs
 
-            def get_attr(self, attr_name, indices=None):
-                return [None] * num_envs
+        def set_attr(self, attr_name, value, indices=None):
+            pass
 
-            def set_attr(self, attr_name, value, indices=None):
-                pass
+        def env_method(self, method_name, *args, indices=None, **kwargs):
+            return [None] * num_envs
 
-            def env_method(self, method_name, *args, indices=None, **kwargs):
-                return [None] * num_envs
+        def env_is_wrapped(self, wrapper_class, indices=None):
+            return [False] * num_envs
 
-            def env_is_wrapped(self, wrapper_class, indices=None):
-                return [False] * num_envs
-
-        self.venv = Recording(num_envs, spaces.Box(-1, 1, (1,), np.float32), spaces.Box(-1, 1, (4,), np.float32))
+    return Recording(num_envs, spaces.Box(-1, 1, (1,), np.float32), spaces.Box(-1, 1, (4,), np.float32))
 
 
 def test_overlapped_updates_run_between_sending_a_steps_actions_and_reading_its_results():
@@ -739,7 +737,7 @@ def test_overlapped_updates_run_between_sending_a_steps_actions_and_reading_its_
             events.append(f"{gradient_steps} updates of {batch_size} after {self.num_timesteps} steps")
 
     model = Model()
-    env = UpdatesWhileStepping(_RecordingVecEnv(events).venv, gradient_steps=3,
+    env = UpdatesWhileStepping(_recording_vec_env(events), gradient_steps=3,
                                before_updates=lambda step: events.append(f"targets for {step}"))
     env.attach(model)
     assert model.gradient_steps == 0  # SB3's own loop does not update a second time
@@ -756,8 +754,11 @@ def test_overlapped_updates_run_between_sending_a_steps_actions_and_reading_its_
 
 def test_overlapped_updates_name_their_arm_update_as_often_and_resume(tmp_path):
     sequential = TrainConfig(variant="state", total_steps=400, **TINY)
-    overlapped = TrainConfig(variant="state", total_steps=400, overlap_updates=True, **TINY)
-    assert overlapped.label == "state (overlapped updates)" and sequential.label == "state"
+    # an entropy target raised to +5 per dimension from step 100 must reach the overlapped updates (the temperature rises)
+    schedule = dict(target_entropy_final=5.0, target_entropy_from=100)
+    overlapped = TrainConfig(variant="state", total_steps=400, overlap_updates=True, **schedule, **TINY)
+    assert TrainConfig(variant="state", overlap_updates=True).label == "state (overlapped updates)"
+    assert sequential.label == "state"
     assert TrainConfig.from_dict({"variant": "state"}).overlap_updates is False  # runs saved before: SB3's order
     with pytest.raises(ValueError, match="train.overlap_updates must be true or false, got 'yes'"):
         TrainConfig(overlap_updates="yes")
@@ -767,6 +768,8 @@ def test_overlapped_updates_name_their_arm_update_as_often_and_resume(tmp_path):
     assert models["a"].num_timesteps == models["sequential"].num_timesteps == 400
     assert models["a"]._n_updates == models["sequential"]._n_updates == (400 - 100) // 2  # 1 update per 2-env step
     assert models["a"].gradient_steps == 1  # saved as configured, not the 0 it runs with
+    assert models["a"].target_entropy == pytest.approx(20.0)  # +5 x 4 at step 400
+    assert float(models["a"].log_ent_coef.detach()) > 0.0 > float(models["sequential"].log_ent_coef.detach())
     # the worker runs beside the updates, yet a seed still trains the same run twice
     assert _rows(tmp_path / "a" / "episodes.csv") == _rows(tmp_path / "b" / "episodes.csv")
     a, b = (restore(latest_checkpoint(tmp_path / name)).policy.state_dict() for name in ("a", "b"))
@@ -774,7 +777,7 @@ def test_overlapped_updates_name_their_arm_update_as_often_and_resume(tmp_path):
     # and differs from SB3's order only through the updates (the episodes before the first are the same)
     first = [r for r in _rows(tmp_path / "sequential" / "episodes.csv") if int(r["step"]) <= 100]
     assert first and _rows(tmp_path / "a" / "episodes.csv")[:len(first)] == first
-    train(tmp_path / "a", TrainConfig(variant="state", total_steps=600, overlap_updates=True, **TINY), resume=True,
-          progress=False, threads=1)
+    train(tmp_path / "a", TrainConfig(variant="state", total_steps=600, overlap_updates=True, **schedule, **TINY),
+          resume=True, progress=False, threads=1)
     resumed = restore(latest_checkpoint(tmp_path / "a"))
     assert resumed.num_timesteps == 600 and resumed._n_updates == (600 - 100) // 2

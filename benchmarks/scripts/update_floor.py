@@ -4,10 +4,10 @@ time, and so under training's environment steps per second at a given update rat
 The x1 arm's learner (`learning.bench.split_entropy_model`: `SplitEntropySAC` with a held target, 48-D observation as
 latent_env's, 256 x 256, batch 256, fused Adam) runs `--updates` updates under torch's profiler with shapes recorded.
 Every matrix product it calls (aten::mm, aten::addmm, aten::bmm) is then timed alone at its own shapes
-(`--gemm-repeats` calls each, median of 5 rounds, on contiguous inputs: the backward pass multiplies some transposed,
-one of them measured 14 % slower alone at 256 x 256), which gives the time the update would take if it did nothing but
-its matrix products at this host's speed. The update's own time is the median of `--repeats` calls of `--updates`
-updates, taken without the profiler. Both on 1 and 2 torch threads.
+(`--gemm-repeats` calls each, median of 5 rounds, on contiguous inputs: the backward pass multiplies some
+transposed, and at 256 x 256 such a product measured 6-14 % slower alone), which gives the time the update would take
+if it did nothing but its matrix products at this host's speed. The update's own time is the median of `--repeats`
+calls of `--updates` updates, taken without the profiler. Both on 1 and 2 torch threads.
 
     python benchmarks/scripts/update_floor.py [--updates 40] [--repeats 8] [--gemm-repeats 200]
 """

@@ -336,8 +336,12 @@ class _Monitor(BaseCallback):
 
     def _on_rollout_end(self) -> None:
         # SB3 updates right after the rollout: the entropy target of this step's updates
+        self.set_entropy_target(self.num_timesteps)
+
+    def set_entropy_target(self, step: int) -> None:
+        """The entropy target of the updates that belong to `step` (also UpdatesWhileStepping's hook)."""
         if self.config.target_entropy_final is not None:
-            self.model.target_entropy = target_entropy_at(self.config, self.num_timesteps) * self.entropy_dims
+            self.model.target_entropy = target_entropy_at(self.config, step) * self.entropy_dims
 
     def _on_rollout_start(self) -> None:
         # Here, not in _on_step: SB3 stores a step's transition after the callback and updates after the rollout,
@@ -402,13 +406,7 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
             (out / name).unlink(missing_ok=True)
     env = make_vec_env(config, env_seed)
     if config.overlap_updates:
-        entropy_dims = entropy_dimensions(config, int(np.prod(env.action_space.shape)))
-
-        def before_updates(step: int) -> None:  # the entropy target of the step, as _Monitor sets it after one
-            if config.target_entropy_final is not None:
-                model.target_entropy = target_entropy_at(config, step) * entropy_dims
-
-        env = UpdatesWhileStepping(env, config.gradient_steps, before_updates)
+        env = UpdatesWhileStepping(env, config.gradient_steps)
     try:
         model = restore(checkpoint, env) if checkpoint is not None else build_model(config, env)
         if config.overlap_updates:
@@ -431,6 +429,8 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
         started = time.perf_counter()
         if remaining > 0:
             monitor = _Monitor(config, out, progress, episodes_done)
+            if config.overlap_updates:
+                env.before_updates = monitor.set_entropy_target
             try:
                 model.learn(total_timesteps=remaining, callback=monitor, log_interval=20, reset_num_timesteps=False)
             finally:
