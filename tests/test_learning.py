@@ -754,7 +754,7 @@ def test_overlapped_updates_run_between_sending_a_steps_actions_and_reading_its_
 
 def test_overlapped_updates_name_their_arm_update_as_often_and_resume(tmp_path):
     sequential = TrainConfig(variant="state", total_steps=400, **TINY)
-    # an entropy target raised to +5 per dimension from step 100 must reach the overlapped updates (the temperature rises)
+    # an entropy target raised to +5 per dimension from step 100 must reach the overlapped updates (temperature up)
     schedule = dict(target_entropy_final=5.0, target_entropy_from=100)
     overlapped = TrainConfig(variant="state", total_steps=400, overlap_updates=True, **schedule, **TINY)
     assert TrainConfig(variant="state", overlap_updates=True).label == "state (overlapped updates)"
