@@ -258,12 +258,77 @@ def test_held_target_in_a_training_run_resumes_and_labels_it(tmp_path):
 
 @pytest.mark.parametrize("options, match", [
     ({"held_target_entropy": -51.0}, r"held_target_entropy must lie in \[-50, 10\]"),
-    ({"held_target_entropy": -2.0, "variant": "visual"}, "held_target_entropy is not for the visual variant"),
+    ({"grip_target_entropy": -2.0, "variant": "visual"}, "grip_target_entropy is not for the visual variant"),
     ({"held_target_entropy": -2.0, "n_steps": 3}, r"held_target_entropy needs train.n_steps = 1"),
 ])
-def test_bad_held_target_entropy_is_refused(options, match):
+def test_bad_split_entropy_targets_are_refused(options, match):
     with pytest.raises(ValueError, match=match):
         TrainConfig(**options)
+
+
+def test_held_snapshot_buffer_samples_what_the_snapshot_buffer_samples_and_the_flags_of_those_rows():
+    from adaptgrasp.learning.visual import HeldSnapshotReplayBuffer, SnapshotReplayBuffer
+
+    space = spaces.Dict({"image": spaces.Box(0, 255, (1, 4, 4), np.uint8), "p": spaces.Box(-1, 1, (1,), np.float32)})
+    plain = SnapshotReplayBuffer(90, space, spaces.Box(-1, 1, (1,), np.float32), device="cpu", n_envs=3)
+    held = HeldSnapshotReplayBuffer(90, space, plain.action_space, device="cpu", n_envs=3)
+    rng = np.random.default_rng(1)
+    for t in range(20):  # row t, column c: p = 10 t + c, the image its episode's number (episodes of 4 steps)
+        obs = {"image": np.full((3, 1, 4, 4), t // 4, np.uint8),
+               "p": (10 * t + np.arange(3, dtype=np.float32))[:, None]}
+        flags, done = rng.random(3) < 0.5, np.full(3, t % 4 == 3)
+        for buffer in (plain, held):
+            buffer.add(obs, obs, np.zeros((3, 1)), np.zeros(3), done, [{"is_grasped": bool(f)} for f in flags])
+    assert held.held[4].tolist() == [0, 0, 0]  # each column's episode starts unheld
+    np.random.seed(4)
+    a = plain.sample(64)
+    after_plain = np.random.random()
+    np.random.seed(4)
+    b = held.sample(64)
+    assert np.random.random() == after_plain
+    for key in ("image", "p"):
+        torch.testing.assert_close(b.observations[key], a.observations[key])
+    p = b.observations["p"][:, 0]
+    rows, columns = (p // 10).long().numpy(), (p % 10).long().numpy()
+    assert b.held[:, 0].tolist() == held.held[rows, columns].tolist()
+    assert b.next_held[:, 0].tolist() == held.next_held[rows, columns].tolist()
+    assert 0 < float(b.next_held.mean()) < 1
+
+
+def test_visual_variant_takes_a_held_target_trains_each_temperature_on_its_own_states_and_resumes(tmp_path):
+    from stable_baselines3.common.logger import configure
+
+    from adaptgrasp.learning.visual import HeldSnapshotReplayBuffer, SnapshotSAC
+
+    out = tmp_path / "run"
+    options = {**TINY, "learning_starts": 50}
+    config = TrainConfig(variant="visual", total_steps=200, held_target_entropy=-3.0, **options)
+    assert config.label == "visual (held target entropy -3)"
+    train(out, config, progress=False)
+    model = restore(latest_checkpoint(out))
+    assert isinstance(model, SnapshotSAC) and isinstance(model.replay_buffer, HeldSnapshotReplayBuffer)
+    assert (model.target_entropy, model.held_target_entropy) == (-4.0, -12.0)  # -1 and -3 x 4 dimensions
+    buffer = model.replay_buffer
+    assert buffer.next_held[:buffer.pos].any()  # the oracle's grasps are flagged
+    held_coef = float(model.log_held_ent_coef.detach())
+    assert held_coef != 0.0
+
+    # each temperature learns from its own states only: with none held the held one stays, with all held the other
+    # (Adam's moments cleared first, so that only this update's gradients move them)
+    model.set_logger(configure(None, []))
+    for flag, moves, stays in ((0.0, "log_ent_coef", "log_held_ent_coef"), (1.0, "log_held_ent_coef", "log_ent_coef")):
+        buffer.held[:], buffer.next_held[:] = flag, flag
+        model.ent_coef_optimizer.state.clear()
+        before = {name: float(getattr(model, name).detach()) for name in (moves, stays)}
+        model.train(gradient_steps=3, batch_size=16)
+        assert float(getattr(model, moves).detach()) != before[moves], moves
+        assert float(getattr(model, stays).detach()) == before[stays], stays
+
+    train(out, TrainConfig(variant="visual", total_steps=300, held_target_entropy=-3.0, **options), resume=True,
+          progress=False)
+    resumed = load_policy(out)
+    assert isinstance(resumed, SnapshotSAC) and resumed.num_timesteps == 300
+    assert resumed.held_target_entropy == -12.0 and float(resumed.log_held_ent_coef.detach()) != held_coef
 
 
 def _critic_gradient_counts(model) -> dict[int, int]:

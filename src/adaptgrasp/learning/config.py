@@ -174,7 +174,7 @@ class TrainConfig:
     temperature of its own (`learning.split_entropy`), for the dimensions target_entropy covers (all, or the
     motion's with grip_target_entropy); the other states keep target_entropy (and its schedule). None: one target in
     every state. Lower takes the sampling noise out of the lift, where it shakes the object loose, and leaves it
-    where it finds the object. Needs n_steps = 1; not for the visual variant."""
+    where it finds the object. Needs n_steps = 1."""
     target_entropy_final: float | None = None
     """With target_entropy_from: the entropy target per action dimension (the motion's only, with
     grip_target_entropy) moves linearly from target_entropy at step target_entropy_from to this at target_entropy_until
@@ -290,13 +290,15 @@ class TrainConfig:
                 raise ValueError(f"train.target_entropy_until must be an integer in (target_entropy_from = "
                                  f"{self.target_entropy_from}, total_steps = {self.total_steps}] (or None), "
                                  f"got {until!r}")
+        if self.grip_target_entropy is not None and self.variant == "visual":
+            raise ValueError("train.grip_target_entropy is not for the visual variant (its update sums the "
+                             "log-probability over the action dimensions)")
         for name in ("grip_target_entropy", "held_target_entropy"):  # the targets with a temperature of their own
             if (value := getattr(self, name)) is None:
                 continue
             if not (-50 <= value <= 10):
                 raise ValueError(f"train.{name} must lie in [-50, 10] (or be None), got {value}")
-            if self.variant == "visual":
-                raise ValueError(f"train.{name} is not for the visual variant (its SAC has its own update)")
+
         if self.held_target_entropy is not None and self.n_steps != 1:
             raise ValueError(f"train.held_target_entropy needs train.n_steps = 1 (one-step returns), "
                              f"got {self.n_steps}")

@@ -11,6 +11,10 @@ costs the training episodes (under whose sampled actions success is counted):
   the object (a lower target everywhere trades slips for episodes stuck to the horizon). With a held target, the
   transitions whose state holds the object (the environment's `is_grasped`, stored per transition by
   `HeldReplayBuffer`) get their own target and their own temperature for the dimensions SAC's temperature covers.
+
+`SplitTemperatures` holds the temperatures and their losses, `HeldFlags` the replay buffer's flags; `SplitEntropySAC`
+is SB3's update with them, and the visual variant's `SnapshotSAC` (with `HeldSnapshotReplayBuffer`) takes the held
+target the same way (without it, SAC's one temperature).
 """
 
 from typing import NamedTuple
@@ -51,18 +55,17 @@ class HeldSamples(NamedTuple):
     next_held: torch.Tensor
 
 
-class HeldReplayBuffer(ReplayBuffer):
-    """SB3's ReplayBuffer that also stores, per transition, whether its state and its next state hold the object.
+class HeldFlags:
+    """Mixin for an SB3 replay buffer (before it in the bases) that also stores, per transition, whether its state
+    and its next state hold the object, and appends both to each sample (as `samples_class`).
 
     The next state's flag is the step's `info["is_grasped"]`; the state's is the previous step's of the same
     environment column (0 at an episode's first step, since SB3's vector envs reset on done)."""
 
-    def __init__(self, buffer_size, observation_space, action_space, device="auto", n_envs=1,
-                 optimize_memory_usage=False, handle_timeout_termination=True):
-        if optimize_memory_usage:
-            raise ValueError("HeldReplayBuffer does not support optimize_memory_usage")
-        super().__init__(buffer_size, observation_space, action_space, device, n_envs=n_envs,
-                         handle_timeout_termination=handle_timeout_termination)
+    samples_class: type = HeldSamples
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
         self.held = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
         self.next_held = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
         self.current_held = np.zeros(self.n_envs, dtype=np.float32)
@@ -73,15 +76,16 @@ class HeldReplayBuffer(ReplayBuffer):
 
     def add(self, obs, next_obs, action, reward, done, infos) -> None:
         if any("is_grasped" not in info for info in infos):
-            raise KeyError("HeldReplayBuffer needs info['is_grasped'] for every transition")
+            raise KeyError(f"{type(self).__name__} needs info['is_grasped'] for every transition")
         next_held = np.array([float(info["is_grasped"]) for info in infos], dtype=np.float32)
         self.held[self.pos], self.next_held[self.pos] = self.current_held, next_held
         self.current_held = next_held * (1.0 - np.asarray(done, dtype=np.float32))
         super().add(obs, next_obs, action, reward, done, infos)
 
-    def _get_samples(self, batch_inds: np.ndarray, env=None) -> HeldSamples:
-        # SB3 draws the environment column of each sample inside _get_samples; the same draw again, from the same
-        # RNG state, gives the same columns without copying SB3's sampling (and leaves the RNG as SB3 would)
+    def _get_samples(self, batch_inds: np.ndarray, env=None):
+        # the buffer draws the environment column of each sample first thing inside _get_samples; the same draw
+        # again, from the same RNG state, gives the same columns without copying its sampling (and leaves the RNG
+        # as it would)
         state = np.random.get_state()
         samples = super()._get_samples(batch_inds, env)
         after = np.random.get_state()
@@ -89,17 +93,31 @@ class HeldReplayBuffer(ReplayBuffer):
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
         np.random.set_state(after)
         flags = (self.held[batch_inds, env_indices, None], self.next_held[batch_inds, env_indices, None])
-        return HeldSamples(*samples, *map(self.to_torch, flags))
+        return self.samples_class(*samples, *map(self.to_torch, flags))
 
 
-class SplitEntropySAC(SAC):
-    """SB3's SAC update (the same losses, n-step discounts included) with up to three temperatures, each learnt by
-    SAC's temperature loss over its own samples, in one Adam (per-parameter, so the same as three):
+class HeldReplayBuffer(HeldFlags, ReplayBuffer):
+    """SB3's ReplayBuffer with the held flags of `HeldFlags`."""
+
+    def __init__(self, buffer_size, observation_space, action_space, device="auto", n_envs=1,
+                 optimize_memory_usage=False, handle_timeout_termination=True):
+        if optimize_memory_usage:
+            raise ValueError("HeldReplayBuffer does not support optimize_memory_usage")
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs=n_envs,
+                         handle_timeout_termination=handle_timeout_termination)
+
+
+class SplitTemperatures:
+    """Mixin for SB3's SAC (before it in the bases): up to three temperatures, each learnt by SAC's temperature loss
+    over its own samples, in one Adam (per-parameter, so the same as three):
     - `log_ent_coef` (SB3's): the dimensions SAC's temperature covers (all, or the motion's with a grip target),
       summed entropy held at `target_entropy`, on the states that do not hold the object (all, without a held target);
     - `log_held_ent_coef` (with `held_target_entropy`, summed over the same dimensions): the same dimensions on the
-      states that hold the object; needs a HeldReplayBuffer and one-step returns;
-    - `log_grip_ent_coef` (with `grip_target_entropy`): the grip dimension (the last), in every state."""
+      states that hold the object; needs a `HeldFlags` replay buffer and one-step returns;
+    - `log_grip_ent_coef` (with `grip_target_entropy`): the grip dimension (the last), in every state; needs
+      log-probabilities per dimension.
+    Without either target it is SAC's one temperature (the same arithmetic). The learner's `train` uses `_coefs`,
+    `_entropy_term` and `_temperature_loss`."""
 
     def __init__(self, *args, grip_target_entropy: float | None = None, held_target_entropy: float | None = None,
                  **kwargs):
@@ -112,14 +130,14 @@ class SplitEntropySAC(SAC):
 
     def _setup_model(self) -> None:
         super()._setup_model()
-        if self.ent_coef_optimizer is None:
-            raise ValueError("SplitEntropySAC learns its temperatures: ent_coef must be 'auto'")
         if self.grip_target_entropy is None and self.held_target_entropy is None:
-            raise ValueError("SplitEntropySAC needs grip_target_entropy or held_target_entropy (else use SAC)")
+            return
+        if self.ent_coef_optimizer is None:
+            raise ValueError(f"{type(self).__name__} learns its temperatures: ent_coef must be 'auto'")
         if self.held_target_entropy is not None:
-            if not isinstance(self.replay_buffer, HeldReplayBuffer):
-                raise ValueError("held_target_entropy needs a HeldReplayBuffer (it stores which states hold the "
-                                 "object)")
+            if not isinstance(self.replay_buffer, HeldFlags):
+                raise ValueError("held_target_entropy needs a HeldFlags replay buffer (it stores which states hold "
+                                 "the object)")
             if self.n_steps != 1:
                 raise ValueError(f"held_target_entropy needs one-step returns (n_steps = 1), got {self.n_steps}")
         temperatures = [self.log_ent_coef]
@@ -168,6 +186,16 @@ class SplitEntropySAC(SAC):
         if grip is not None:
             loss = loss - (self.log_grip_ent_coef * (grip + self.grip_target_entropy)).mean()
         return loss
+
+
+class SplitEntropySAC(SplitTemperatures, SAC):
+    """SB3's SAC update (the same losses, n-step discounts included) with the temperatures of `SplitTemperatures`
+    (a grip target, a held target, or both) and log-probabilities per action dimension."""
+
+    def _setup_model(self) -> None:
+        if self.grip_target_entropy is None and self.held_target_entropy is None:
+            raise ValueError("SplitEntropySAC needs grip_target_entropy or held_target_entropy (else use SAC)")
+        super()._setup_model()
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         self.policy.set_training_mode(True)

@@ -118,12 +118,19 @@ def build_model(config: TrainConfig, env):
     extra: dict = {}
     learner, policy = SAC, "MlpPolicy"
     if config.variant == "visual":
-        from adaptgrasp.learning.visual import SnapshotCNN, SnapshotReplayBuffer, SnapshotSAC, SnapshotSACPolicy
+        from adaptgrasp.learning.visual import (
+            HeldSnapshotReplayBuffer,
+            SnapshotCNN,
+            SnapshotReplayBuffer,
+            SnapshotSAC,
+            SnapshotSACPolicy,
+        )
 
         learner, policy = SnapshotSAC, SnapshotSACPolicy
         policy_kwargs.update(features_extractor_class=SnapshotCNN,
                              features_extractor_kwargs={"features_dim": config.visual_features})
-        extra.update(replay_buffer_class=SnapshotReplayBuffer, image_shift=config.image_shift)
+        buffer = SnapshotReplayBuffer if config.held_target_entropy is None else HeldSnapshotReplayBuffer
+        extra.update(replay_buffer_class=buffer, image_shift=config.image_shift)
     elif config.e_scale != 1.0 or config.e_inputs != "both":
         from adaptgrasp.learning.context import CriticOnlyContextPolicy, GatedContextPolicy, ScaledContext
         from adaptgrasp.sim.physics import PARAM_NAMES
@@ -136,13 +143,14 @@ def build_model(config: TrainConfig, env):
         policy_kwargs.update(features_extractor_class=ScaledContext, features_extractor_kwargs=e_block)
         policy = {"both": policy, "critic": CriticOnlyContextPolicy, "gated": GatedContextPolicy}[config.e_inputs]
     entropy_dims = float(entropy_dimensions(config, int(np.prod(env.action_space.shape))))
-    if config.grip_target_entropy is not None or config.held_target_entropy is not None:
+    if config.held_target_entropy is not None:  # summed over the dimensions, as SB3's target_entropy
+        extra["held_target_entropy"] = config.held_target_entropy * entropy_dims
+    if config.grip_target_entropy is not None:
+        extra["grip_target_entropy"] = config.grip_target_entropy
+    if learner is SAC and extra.keys() & {"held_target_entropy", "grip_target_entropy"}:
         from adaptgrasp.learning.split_entropy import SplitEntropySAC
 
-        learner = SplitEntropySAC
-        extra["grip_target_entropy"] = config.grip_target_entropy
-        if config.held_target_entropy is not None:  # summed over the dimensions, as SB3's target_entropy
-            extra["held_target_entropy"] = config.held_target_entropy * entropy_dims
+        learner = SplitEntropySAC  # the visual variant's SnapshotSAC has the same temperatures
     return learner(policy, env,
                learning_rate=learning_rate_schedule(config), buffer_size=config.buffer_size,
                learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,

@@ -18,6 +18,8 @@ snapshot as rendered.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import torch
 from gymnasium import spaces
@@ -31,6 +33,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from adaptgrasp.learning.frozen import frozen
+from adaptgrasp.learning.split_entropy import HeldFlags, SplitTemperatures
 
 
 class SnapshotCNN(BaseFeaturesExtractor):
@@ -155,6 +158,26 @@ class SnapshotReplayBuffer(DictReplayBuffer):
         )
 
 
+class HeldDictSamples(NamedTuple):
+    """SB3's DictReplayBufferSamples plus whether each transition's state and next state hold the object (0/1)."""
+
+    observations: dict[str, torch.Tensor]
+    actions: torch.Tensor
+    next_observations: dict[str, torch.Tensor]
+    dones: torch.Tensor
+    rewards: torch.Tensor
+    discounts: torch.Tensor | None
+    held: torch.Tensor
+    next_held: torch.Tensor
+
+
+class HeldSnapshotReplayBuffer(HeldFlags, SnapshotReplayBuffer):
+    """SnapshotReplayBuffer with the held flags of `learning.split_entropy.HeldFlags` (TrainConfig.held_target_entropy
+    on the visual variant)."""
+
+    samples_class = HeldDictSamples
+
+
 class SnapshotSACPolicy(MultiInputPolicy):
     """SAC's policy with one snapshot CNN shared by actor and critic, optimized with the critic (SB3's sharing
     optimizes it with the actor); the target critic keeps its own, Polyak-averaged copy."""
@@ -172,15 +195,21 @@ class SnapshotSACPolicy(MultiInputPolicy):
                                                      **self.optimizer_kwargs)
 
 
-class SnapshotSAC(SAC):
+class SnapshotSAC(SplitTemperatures, SAC):
     """SAC whose update runs the snapshot CNN once with its gradient (critic loss) and the target CNN once.
 
     Same losses as SB3's `SAC.train` (one-step targets, automatic entropy); the actor and the actor loss's Q read
     the CNN output of this update's critic step, detached. image_shift > 0: random_shift on the sampled snapshots,
-    drawn independently for the online and the target CNN."""
+    drawn independently for the online and the target CNN. held_target_entropy: the held states' own temperature
+    (`learning.split_entropy.SplitTemperatures`, with a HeldSnapshotReplayBuffer); no grip target, since the update
+    sums the log-probability over the dimensions."""
 
     def __init__(self, *args, image_shift: int = 0, **kwargs):
         self.image_shift = image_shift  # saved with the model, so a restored run goes on augmenting alike
+        if kwargs.get("grip_target_entropy") is not None:
+            raise ValueError("SnapshotSAC has no grip target (its update sums the log-probability over dimensions)")
+        if kwargs.get("held_target_entropy") is not None:
+            kwargs.setdefault("replay_buffer_class", HeldSnapshotReplayBuffer)
         super().__init__(*args, **kwargs)
 
     def _scaled(self, images: torch.Tensor) -> torch.Tensor:
@@ -210,9 +239,11 @@ class SnapshotSAC(SAC):
             optimizers.append(self.ent_coef_optimizer)
         self._update_learning_rate(optimizers)
         encoder, target_encoder = self.critic.features_extractor, self.critic_target.features_extractor
-        ent_coef_losses, ent_coefs, actor_losses, critic_losses = [], [], [], []
+        logs: dict[str, list[float]] = {k: [] for k in ("ent_coef", "held_ent_coef", "held_fraction", "ent_coef_loss",
+                                                        "actor_loss", "critic_loss")}
         for gradient_step in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            held, next_held = (data.held, data.next_held) if self.held_target_entropy is not None else (None, None)
             image = data.observations["image"]  # also the next observation's image: one snapshot per episode
             p, next_p = data.observations["p"], data.next_observations["p"]  # join makes them float
             online_image = self._scaled(random_shift(image, self.image_shift))
@@ -221,15 +252,20 @@ class SnapshotSAC(SAC):
 
             actions_pi, log_prob = self._pi(encoder.join(v_fixed, p))
             if self.ent_coef_optimizer is not None:
-                ent_coef = torch.exp(self.log_ent_coef.detach())
-                ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
-                ent_coef_losses.append(ent_coef_loss.item())
+                # the temperatures before this step's update, as SB3's SAC uses them in the critic and actor losses
+                (ent_coef, _), (next_ent_coef, _) = self._coefs(held), self._coefs(next_held)
+                ent_coef_loss = self._temperature_loss(log_prob, held)
+                logs["ent_coef_loss"].append(ent_coef_loss.item())
+                if held is not None:
+                    logs["held_ent_coef"].append(float(self.log_held_ent_coef.detach().exp()))
+                    logs["held_fraction"].append(float(held.mean()))
                 self.ent_coef_optimizer.zero_grad()
                 ent_coef_loss.backward()
                 self.ent_coef_optimizer.step()
             else:
-                ent_coef = self.ent_coef_tensor
-            ent_coefs.append(ent_coef.item())
+                ent_coef = next_ent_coef = self.ent_coef_tensor
+            logs["ent_coef"].append(float(self.log_ent_coef.detach().exp()) if self.ent_coef_optimizer is not None
+                                    else self.ent_coef_tensor.item())
 
             with torch.no_grad():
                 next_actions, next_log_prob = self._pi(encoder.join(v_fixed, next_p))
@@ -239,11 +275,11 @@ class SnapshotSAC(SAC):
                 next_features = target_encoder.join(next_v, next_p)
                 next_q = torch.min(torch.cat(self._q(self.critic_target, next_features, next_actions), dim=1),
                                    dim=1, keepdim=True).values
-                target_q = data.rewards + (1 - data.dones) * self.gamma * (next_q - ent_coef * next_log_prob)
+                target_q = data.rewards + (1 - data.dones) * self.gamma * (next_q - next_ent_coef * next_log_prob)
 
             current_q = self._q(self.critic, encoder.join(v, p), data.actions)
             critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
-            critic_losses.append(critic_loss.item())
+            logs["critic_loss"].append(critic_loss.item())
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
@@ -251,7 +287,7 @@ class SnapshotSAC(SAC):
             with frozen(*self.critic.q_networks):  # the actor's gradient only: the critics' would be discarded
                 q_pi = torch.cat(self._q(self.critic, encoder.join(v_fixed, p), actions_pi), dim=1)
             actor_loss = (ent_coef * log_prob - torch.min(q_pi, dim=1, keepdim=True).values).mean()
-            actor_losses.append(actor_loss.item())
+            logs["actor_loss"].append(actor_loss.item())
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
             self.actor.optimizer.step()
@@ -260,8 +296,6 @@ class SnapshotSAC(SAC):
                 polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/ent_coef", np.mean(ent_coefs))
-        self.logger.record("train/actor_loss", np.mean(actor_losses))
-        self.logger.record("train/critic_loss", np.mean(critic_losses))
-        if ent_coef_losses:
-            self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
+        for key, values in logs.items():
+            if values:
+                self.logger.record(f"train/{key}", np.mean(values))
