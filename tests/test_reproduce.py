@@ -28,6 +28,11 @@ def test_plan_validates_its_inputs(tmp_path):
     assert {c.label for c in x1} == {"latent_env (p_t symlog, target entropy -1 to -3 from 100k, held target entropy "
                                      "-3, lr to 3e-05 from 100k, grasp precision reward 2, touch penalty 1.5, "
                                      "closing descent penalty 3)"}
+    # the other variants take the arm's settings as they are (the issue asks for identical settings)
+    others = plan("targets-x1", tmp_path, variants=("latent", "visual"))["runs"]
+    assert [(c.variant, c.held_target_entropy, c.p_transform, c.task) for _, c in others] == \
+        [(v, -3.0, "symlog", x1[0].task) for v in ("latent", "visual") for _ in (0, 1, 2)]
+    assert {c.label.split(" ", 1)[1] for _, c in others} == {x1[0].label.split(" ", 1)[1]}
 
 
 def test_reproduce_smoke_end_to_end(tmp_path, capsys):
