@@ -88,7 +88,9 @@ PRESETS = {
                     "(--held-target-entropy -3) and the free states' falling from -1 to -3 per dimension over "
                     "100k-300k. On the AMD EPYC ~2 h with --parallel 3 (~112 min measured for three side by side), "
                     "~2.9 h with the default two (estimated: a pair at ~50 steps/s each, then one alone at ~70), "
-                    "plus ~20 min for the grammar fit when it is missing",
+                    "plus ~20 min for the grammar fit when it is missing. --variants latent visual train the other "
+                    "variants with the same settings (latent measured: benchmarks/results/"
+                    "learning_latent_x1_targets_arm_300k.json)",
     ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
