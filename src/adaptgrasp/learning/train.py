@@ -118,19 +118,12 @@ def build_model(config: TrainConfig, env):
     extra: dict = {}
     learner, policy = SAC, "MlpPolicy"
     if config.variant == "visual":
-        from adaptgrasp.learning.visual import (
-            HeldSnapshotReplayBuffer,
-            SnapshotCNN,
-            SnapshotReplayBuffer,
-            SnapshotSAC,
-            SnapshotSACPolicy,
-        )
+        from adaptgrasp.learning.visual import SnapshotCNN, SnapshotSAC, SnapshotSACPolicy
 
-        learner, policy = SnapshotSAC, SnapshotSACPolicy
+        learner, policy = SnapshotSAC, SnapshotSACPolicy  # SnapshotSAC picks its snapshot replay buffer
         policy_kwargs.update(features_extractor_class=SnapshotCNN,
                              features_extractor_kwargs={"features_dim": config.visual_features})
-        buffer = SnapshotReplayBuffer if config.held_target_entropy is None else HeldSnapshotReplayBuffer
-        extra.update(replay_buffer_class=buffer, image_shift=config.image_shift)
+        extra["image_shift"] = config.image_shift
     elif config.e_scale != 1.0 or config.e_inputs != "both":
         from adaptgrasp.learning.context import CriticOnlyContextPolicy, GatedContextPolicy, ScaledContext
         from adaptgrasp.sim.physics import PARAM_NAMES

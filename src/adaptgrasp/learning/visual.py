@@ -208,8 +208,8 @@ class SnapshotSAC(SplitTemperatures, SAC):
         self.image_shift = image_shift  # saved with the model, so a restored run goes on augmenting alike
         if kwargs.get("grip_target_entropy") is not None:
             raise ValueError("SnapshotSAC has no grip target (its update sums the log-probability over dimensions)")
-        if kwargs.get("held_target_entropy") is not None:
-            kwargs.setdefault("replay_buffer_class", HeldSnapshotReplayBuffer)
+        held = kwargs.get("held_target_entropy") is not None
+        kwargs.setdefault("replay_buffer_class", HeldSnapshotReplayBuffer if held else SnapshotReplayBuffer)
         super().__init__(*args, **kwargs)
 
     def _scaled(self, images: torch.Tensor) -> torch.Tensor:
@@ -259,13 +259,13 @@ class SnapshotSAC(SplitTemperatures, SAC):
                 if held is not None:
                     logs["held_ent_coef"].append(float(self.log_held_ent_coef.detach().exp()))
                     logs["held_fraction"].append(float(held.mean()))
+                logs["ent_coef"].append(float(self.log_ent_coef.detach().exp()))  # the free states'
                 self.ent_coef_optimizer.zero_grad()
                 ent_coef_loss.backward()
                 self.ent_coef_optimizer.step()
             else:
                 ent_coef = next_ent_coef = self.ent_coef_tensor
-            logs["ent_coef"].append(float(self.log_ent_coef.detach().exp()) if self.ent_coef_optimizer is not None
-                                    else self.ent_coef_tensor.item())
+                logs["ent_coef"].append(self.ent_coef_tensor.item())
 
             with torch.no_grad():
                 next_actions, next_log_prob = self._pi(encoder.join(v_fixed, next_p))
