@@ -560,6 +560,27 @@ def test_random_shift_crops_each_edge_padded_image_at_its_own_offset():
     assert as_uint8.dtype == torch.uint8 and torch.equal(as_uint8.float(), as_float % 256)
 
 
+def test_snapshot_cnn_convolves_nhwc_images_to_the_same_features_and_gradients():
+    space = spaces.Dict({"image": spaces.Box(0, 255, (4, 64, 64), np.uint8),
+                         "p": spaces.Box(-np.inf, np.inf, (5,), np.float32)})
+    torch.manual_seed(0)
+    nhwc, nchw = visual.SnapshotCNN(space), visual.SnapshotCNN(space, channels_last=False)
+    nchw.load_state_dict(nhwc.state_dict())
+    layouts = []
+    nhwc.cnn[0].register_forward_hook(lambda m, i, out: layouts.append(out.is_contiguous(
+        memory_format=torch.channels_last) and not out.is_contiguous()))
+    images = torch.rand(16, 4, 64, 64)
+    features = [cnn.encode(images) for cnn in (nhwc, nchw)]
+    assert layouts == [True]  # the convolutions ran on NHWC
+    assert torch.allclose(*features, atol=1e-5)
+    for f in features:
+        (f ** 2).sum().backward()
+    for (name, a), b in zip(nhwc.named_parameters(), nchw.parameters()):
+        # weights and gradients keep the checkpoints' layout, which the fused Adam's moments share
+        assert a.is_contiguous() and a.grad.is_contiguous(), name
+        assert torch.allclose(a.grad, b.grad, rtol=1e-4, atol=1e-4 * b.grad.abs().max().item()), name
+
+
 def test_visual_image_shift_is_saved_with_the_run_and_used_for_both_cnns(tmp_path, monkeypatch):
     from stable_baselines3.common.logger import configure
 

@@ -181,9 +181,10 @@ def split_entropy_model(seed: int = 0, obs_dim: int = 45):
     return model
 
 
-def visual_model(learner, policy, seed: int = 0, **extra):
+def visual_model(learner, policy, seed: int = 0, channels_last: bool = True, **extra):
     """A visual-variant learner (64 x 64 RGB-D snapshot, 256 x 256, batch 256, fused Adam) on a replay buffer of 80
-    synthetic episodes of 25 transitions, one snapshot each: what the update benchmarks time."""
+    synthetic episodes of 25 transitions, one snapshot each: what the update benchmarks time. channels_last: the
+    CNN's input layout (SnapshotCNN's)."""
     from gymnasium import spaces
 
     from adaptgrasp.learning.variants import IMAGE_SIZE
@@ -198,7 +199,8 @@ def visual_model(learner, policy, seed: int = 0, **extra):
                     replay_buffer_class=SnapshotReplayBuffer, **extra,
                     policy_kwargs={"net_arch": [256, 256], "optimizer_kwargs": {"fused": True},
                                    "features_extractor_class": SnapshotCNN,
-                                   "features_extractor_kwargs": {"features_dim": 32}})
+                                   "features_extractor_kwargs": {"features_dim": 32,
+                                                                 "channels_last": channels_last}})
     for i in range(2_000):
         obs = {"image": episodes[i // 25], "p": rng.uniform(-1, 1, (1, 5)).astype(np.float32)}
         nxt = {"image": episodes[i // 25], "p": rng.uniform(-1, 1, (1, 5)).astype(np.float32)}
@@ -211,7 +213,9 @@ def visual_updates(repeats: int, updates: int, seed: int = 0, keep_heap: bool = 
     """ms per update of the visual variant (64 x 64 RGB-D snapshot, fused Adam, 2 torch threads): SB3's SAC with its
     separate actor and critic CNNs against `SnapshotSAC` (one CNN, trained by the critic loss), on the same replay
     contents; with page faults per update and the kernel's share of CPU time. keep_heap: `keep_freed_memory` first,
-    as visual training does (it holds for the rest of the process: `sac_updates` runs each setting in its own)."""
+    as visual training does (it holds for the rest of the process: `sac_updates` runs each setting in its own).
+    The shifted update also with the CNN's input in the contiguous (NCHW) layout, the layout before SnapshotCNN
+    took NHWC; that pair also on 1 torch thread (`ms_per_update_threads1`), as `reproduce` runs side by side."""
     import torch
     from stable_baselines3 import SAC
 
@@ -220,17 +224,23 @@ def visual_updates(repeats: int, updates: int, seed: int = 0, keep_heap: bool = 
 
     if keep_heap:
         keep_freed_memory()
-    torch.set_num_threads(2)
     result = {"image": [4, IMAGE_SIZE, IMAGE_SIZE], "torch_threads": 2, "updates_per_repeat": updates,
               "heap": "kept (keep_freed_memory)" if keep_heap else "glibc default", "ms_per_update": {},
-              "page_faults_per_update": {}, "kernel_share": {}}
-    for name, learner, policy, extra in (("sb3_sac_separate_cnns", SAC, "MultiInputPolicy", {}),
-                                         ("snapshot_sac_one_cnn", SnapshotSAC, SnapshotSACPolicy, {}),
-                                         ("snapshot_sac_one_cnn_image_shift4", SnapshotSAC, SnapshotSACPolicy,
-                                          {"image_shift": 4})):
-        model = visual_model(learner, policy, seed, **extra)
-        timing = _time_updates(model, repeats, updates)
-        result["ms_per_update"][name] = timing["ms"]
-        result["page_faults_per_update"][name] = timing["page_faults"]
-        result["kernel_share"][name] = timing["kernel_share"]
+              "page_faults_per_update": {}, "kernel_share": {}, "ms_per_update_threads1": {}}
+    shift4 = {"image_shift": 4}
+    arms = (("sb3_sac_separate_cnns", SAC, "MultiInputPolicy", {}),
+            ("snapshot_sac_one_cnn", SnapshotSAC, SnapshotSACPolicy, {}),
+            ("snapshot_sac_one_cnn_image_shift4", SnapshotSAC, SnapshotSACPolicy, shift4),
+            ("snapshot_sac_one_cnn_image_shift4_contiguous", SnapshotSAC, SnapshotSACPolicy,
+             {**shift4, "channels_last": False}))
+    for threads in (2, 1):
+        torch.set_num_threads(threads)
+        for name, learner, policy, extra in arms if threads == 2 else arms[2:]:
+            timing = _time_updates(visual_model(learner, policy, seed, **extra), repeats, updates)
+            if threads == 1:
+                result["ms_per_update_threads1"][name] = timing["ms"]
+                continue
+            result["ms_per_update"][name] = timing["ms"]
+            result["page_faults_per_update"][name] = timing["page_faults"]
+            result["kernel_share"][name] = timing["kernel_share"]
     return result

@@ -39,7 +39,7 @@ from adaptgrasp.learning.split_entropy import HeldFlags, SplitTemperatures
 class SnapshotCNN(BaseFeaturesExtractor):
     """v_0 = CNN(image) (d_v features) concatenated with p_t. SB3 scales the uint8 image space to [0, 1] first."""
 
-    def __init__(self, observation_space: spaces.Dict, features_dim: int = 32):
+    def __init__(self, observation_space: spaces.Dict, features_dim: int = 32, channels_last: bool = True):
         image = observation_space["image"]
         channels, size = image.shape[0], image.shape[1]
         super().__init__(observation_space, features_dim + observation_space["p"].shape[0])
@@ -53,10 +53,14 @@ class SnapshotCNN(BaseFeaturesExtractor):
         with torch.no_grad():
             flat = self.cnn(torch.zeros(1, channels, size, size)).shape[1]
         self.head = nn.Sequential(nn.Linear(flat, features_dim), nn.LayerNorm(features_dim), nn.Tanh())
+        # channels_last: the images go in as NHWC, which oneDNN convolves faster (the shifted update 19 % less time
+        # on 1 torch thread, 13 % on 2, `adaptgrasp bench sac`); the weights stay contiguous, as the checkpoints and
+        # the fused Adam's moments hold them (a moment laid out unlike its weight would be applied to the wrong entries)
+        self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
 
     def encode(self, image: torch.Tensor) -> torch.Tensor:
-        """v_0 of a batch of images (already scaled to [0, 1])."""
-        return self.head(self.cnn(image.float()))
+        """v_0 of a batch of images (already scaled to [0, 1]); the same features in either memory format."""
+        return self.head(self.cnn(image.float().contiguous(memory_format=self.memory_format)))
 
     @staticmethod
     def join(v: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
