@@ -174,6 +174,20 @@ def test_approach_penalties_name_their_arm_and_reach_the_task():
             TaskOptions(**{name: -1.0})
 
 
+def test_lift_speed_penalty_names_its_arm_and_reaches_the_task():
+    config = TrainConfig(task=TaskOptions(lift_speed_penalty=2.0, lift_speed_free=0.4))
+    assert config.label == "latent_env (lift speed penalty 2 above 0.4)"
+    weights = config.task.task_config().reward_weights
+    assert (weights.lift_speed_penalty, weights.lift_speed_free) == (2.0, 0.4)
+    assert TrainConfig.from_dict(config.to_dict()).task.lift_speed_free == 0.4  # saved with the run
+    default = TrainConfig.from_dict(TrainConfig().to_dict() | {"task": {}}).task.task_config().reward_weights
+    assert default.lift_speed_penalty == 0.0  # runs saved before: off
+    with pytest.raises(ValueError, match=r"task.lift_speed_penalty must lie in \[0, 10\]"):
+        TaskOptions(lift_speed_penalty=-1.0)
+    with pytest.raises(ValueError, match=r"task.lift_speed_free must lie in \[0, 1\)"):
+        TaskOptions(lift_speed_free=1.0)
+
+
 def test_scaled_context_multiplies_only_the_e_block():
     from adaptgrasp.learning.context import ScaledContext
 

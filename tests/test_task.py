@@ -29,7 +29,8 @@ ENV_ID = "adaptgrasp/GraspLift-v0"
 INFO_KEYS = {"success", "is_success", "is_grasped", "lift_height", "failure", "physics", "e", "e_saturated",
              "object_id", "gripper_id"}
 RESET_KEYS = INFO_KEYS | {"q0", "gripper_params"}
-TERM_NAMES = {"reach", "precision", "grasp_precision", "grasp", "lift", "success", "touch", "closing_descent"}
+TERM_NAMES = {"reach", "precision", "grasp_precision", "grasp", "lift", "success", "touch", "closing_descent",
+              "fast_lift"}
 
 
 @pytest.fixture
@@ -356,7 +357,38 @@ def test_touch_and_closing_descent_penalties_are_subtracted_per_step(make_env):
     assert sum(r[2]["touch"] for r in rows) >= 2 and sum(r[2]["closing_descent"] for r in rows) >= 2
 
 
-@pytest.mark.parametrize("name", ["touch_penalty", "closing_descent_penalty"])
+def test_lift_speed_penalty_is_subtracted_while_held_above_the_free_speed(make_env):
+    """The fixed oracle lifts at full speed: every held step with z command 1 pays (1 - free) x the weight, the steps
+    before the hold pay nothing, and the reward subtracts exactly that."""
+    weights = RewardWeights(lift_speed_penalty=1.5, lift_speed_free=0.25)
+    env = make_env(snapshot=False, randomize_physics=False, reward_weights=weights)
+    controller = ScriptedController("fixed")
+    env.reset(seed=3)
+    controller.reset(env)
+    rows, done = [], False
+    while not done:
+        action = controller.act(env).copy()
+        _, reward, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+        rows.append((action, reward, info["reward_terms"], info["is_grasped"]))
+    assert info["success"]
+    for action, reward, terms, held in rows:
+        assert terms["fast_lift"] == pytest.approx(float(held) * max(0.0, float(np.clip(action[2], -1, 1)) - 0.25))
+        expected = (terms["reach"] + terms["grasp"] + 2.0 * terms["lift"] + 10.0 * terms["success"]
+                    - 1.5 * terms["fast_lift"])
+        if terms["success"]:
+            expected += 4.0 * (env.config.horizon - len(rows))  # the fill: the penalty is 0 at the per-step maximum
+        assert reward == pytest.approx(expected, rel=1e-9, abs=1e-12)
+    assert sum(r[2]["fast_lift"] > 0.7 for r in rows) >= 2  # full-speed held steps were charged
+
+
+@pytest.mark.parametrize("free", [-0.1, 1.0, math.nan])
+def test_lift_speed_free_outside_its_range_is_refused(free):
+    with pytest.raises(ValueError, match=r"reward_weights.lift_speed_free must lie in \[0, 1\)"):
+        TaskConfig(reward_weights=RewardWeights(lift_speed_free=free))
+
+
+@pytest.mark.parametrize("name", ["touch_penalty", "closing_descent_penalty", "lift_speed_penalty"])
 def test_a_negative_or_non_finite_penalty_is_refused(name):
     for value in (-0.5, math.inf):
         with pytest.raises(ValueError, match=rf"reward_weights.{name} must be finite and >= 0"):

@@ -27,12 +27,14 @@ episode by episode, the policy's failures that each oracle lifts and the oracles
 grasp costs a controller that otherwise acts as the oracle does. `--sampled --mean-grip` samples every action
 dimension but the gripper's, which takes the policy's mean: what the exploration noise on the grip costs.
 `--still-when-held` zeroes the policy's horizontal commands from its first hold on: what dragging a held object costs.
+`--lift-cap C` caps the policy's z command at C from its first hold on: what its full-speed lift costs (the scripted
+oracle lifting at a fixed 0.3 of full speed slips less than at full speed).
 `--grasp-raises` adds the adaptive oracle closing that much above its usual grasp height (a shallow grasp).
 `action_noise` gives the policy's sampling noise (the pre-tanh standard deviation of each action dimension, median
 over the steps of its first 30 deterministic episodes) far from the object, within 3 cm of it, and while holding it.
 
     python benchmarks/scripts/grasp_features.py RUN_DIR [--episodes 400] [--step N] [--sampled [--mean-grip]]
-        [--aim-offsets M ...] [--grasp-raises M ...] [--still-when-held]
+        [--aim-offsets M ...] [--grasp-raises M ...] [--still-when-held] [--lift-cap C]
 """
 
 import argparse
@@ -107,13 +109,16 @@ def rollout(env, seed: int, act, on_reset=None) -> dict:
     return row
 
 
-def policy_actor(policy, sampled: bool, mean_grip: bool = False, still_when=None):
+def policy_actor(policy, sampled: bool, mean_grip: bool = False, still_when=None, lift_cap=None, held=None):
     """obs -> action: the policy's mean, its sample, or (mean_grip) its sample with the gripper dimension (the last)
-    replaced by the mean; with `still_when()` true, the horizontal commands (the first two) are zeroed."""
+    replaced by the mean; with `still_when()` true, the horizontal commands (the first two) are zeroed; with
+    `lift_cap` and `held()` true, the z command (the third) is capped at lift_cap."""
     def act(obs):
         action = mixed_action(policy, obs, sample_motion=sampled, sample_grip=sampled and not mean_grip)
         if still_when is not None and still_when():
             action[:2] = 0.0
+        if lift_cap is not None and held():
+            action[2] = min(action[2], lift_cap)
         return action
 
     return act
@@ -174,6 +179,8 @@ def main() -> None:
                         help="with --sampled: the gripper dimension takes the policy's mean (no exploration noise)")
     parser.add_argument("--still-when-held", action="store_true",
                         help="zero the policy's horizontal commands from its first hold on")
+    parser.add_argument("--lift-cap", type=float, default=None,
+                        help="cap the policy's z command at this value in (0, 1] from its first hold on")
     parser.add_argument("--grasp-raises", type=float, nargs="*", default=[],
                         help="also run the adaptive oracle closing this far (m) above its usual grasp height")
     args = parser.parse_args()
@@ -185,14 +192,18 @@ def main() -> None:
         parser.error("--aim-offsets must lie in [-0.05, 0.05] m")
     if any(not 0 <= d <= 0.05 for d in args.grasp_raises):
         parser.error("--grasp-raises must lie in [0, 0.05] m")
+    if args.lift_cap is not None and not 0 < args.lift_cap <= 1:
+        parser.error(f"--lift-cap must lie in (0, 1], got {args.lift_cap}")
     config, policy, env = load_run(args.run, step=args.step)
     oracles = {mode: ScriptedController(mode) for mode in ("fixed", "adaptive")}
     oracles |= {f"fixed, aim {1000 * d:g} mm off": ScriptedController("fixed", ScriptedSettings(aim_offset=d))
                 for d in args.aim_offsets}
     oracles |= {f"adaptive, grasp {1000 * d:g} mm higher":
                 ScriptedController("adaptive", ScriptedSettings(grasp_raise=d)) for d in args.grasp_raises}
+    ever_grasped = lambda: env.unwrapped._ever_grasped  # noqa: E731
     act = policy_actor(policy, args.sampled, args.mean_grip,
-                       still_when=(lambda: env.unwrapped._ever_grasped) if args.still_when_held else None)
+                       still_when=ever_grasped if args.still_when_held else None,
+                       lift_cap=args.lift_cap, held=ever_grasped)
     policy_rows, oracle_rows = [], {mode: [] for mode in oracles}
     for i in tqdm(range(args.episodes), desc="episodes", unit="ep"):
         seed = 5_000_000 + i
@@ -207,6 +218,7 @@ def main() -> None:
     step = (f" --step {args.step}" if args.step is not None else "") + (" --sampled" if args.sampled else "")
     step += " --mean-grip" if args.mean_grip else ""
     step += " --still-when-held" if args.still_when_held else ""
+    step += f" --lift-cap {args.lift_cap:g}" if args.lift_cap is not None else ""
     if args.aim_offsets:
         step += " --aim-offsets " + " ".join(f"{d:g}" for d in args.aim_offsets)
     if args.grasp_raises:
@@ -215,7 +227,8 @@ def main() -> None:
         "command": f"python benchmarks/scripts/grasp_features.py {args.run} --episodes {args.episodes}{step}",
         "machine": machine(), "run_label": config.label, "episodes": args.episodes,
         "policy_actions": (("sampled, mean grip" if args.mean_grip else "sampled") if args.sampled else "deterministic")
-        + (", still when held" if args.still_when_held else ""),
+        + (", still when held" if args.still_when_held else "")
+        + (f", z command capped at {args.lift_cap:g} once held" if args.lift_cap is not None else ""),
         "action_noise": noise,
         "policy": summary(policy_rows) | {"slip_rate_by_feature_tercile": slip_by_tercile(policy_rows),
                                           "slip_rate_by_count": slip_by_count(policy_rows)},

@@ -73,6 +73,12 @@ class TaskOptions:
     closing_descent_penalty: float = 0.0
     """`RewardWeights.closing_descent_penalty`: subtracted x max(0, -a_z) per step while the jaws close on an object
     not yet held (closing while still descending). 0: off."""
+    lift_speed_penalty: float = 0.0
+    """`RewardWeights.lift_speed_penalty`: subtracted x max(0, a_z - lift_speed_free) per step while the object is
+    held (a lift faster than lift_speed_free of full speed, which shakes the object loose: the policies lift at full
+    speed, and capping their z command at 0.3 once they hold halves their slips). 0: off."""
+    lift_speed_free: float = 0.3
+    """`RewardWeights.lift_speed_free`: the share of full lift speed that lift_speed_penalty leaves free."""
     grip_force_scale: float = 1.0
     """A what-if on the task's slip physics, not the benchmark: scales both ends of the grippers' force-limit range
     (`GripperRanges.grip_force`, 2.5-5 N), so each gripper id keeps its draw and its normalized descriptor x_G.
@@ -98,7 +104,11 @@ class TaskOptions:
             raise ValueError(f"task.max_displacement must lie in [0.002, 0.1] m, got {self.max_displacement!r}")
         if not (isinstance(self.close_radius, (int, float)) and 0 <= self.close_radius <= 0.05):
             raise ValueError(f"task.close_radius must lie in [0, 0.05] m (0: off), got {self.close_radius!r}")
-        for name in ("precision_reward", "grasp_precision_reward", "touch_penalty", "closing_descent_penalty"):
+        if not (isinstance(self.lift_speed_free, (int, float)) and 0 <= self.lift_speed_free < 1):
+            raise ValueError(f"task.lift_speed_free must lie in [0, 1) (a share of full speed), "
+                             f"got {self.lift_speed_free!r}")
+        for name in ("precision_reward", "grasp_precision_reward", "touch_penalty", "closing_descent_penalty",
+                     "lift_speed_penalty"):
             weight = getattr(self, name)
             if not (isinstance(weight, (int, float)) and 0 <= weight <= 10):
                 raise ValueError(f"task.{name} must lie in [0, 10], got {weight!r}")
@@ -117,7 +127,9 @@ class TaskOptions:
                                                        precision=float(self.precision_reward),
                                                        grasp_precision=float(self.grasp_precision_reward),
                                                        touch_penalty=float(self.touch_penalty),
-                                                       closing_descent_penalty=float(self.closing_descent_penalty)))
+                                                       closing_descent_penalty=float(self.closing_descent_penalty),
+                                                       lift_speed_penalty=float(self.lift_speed_penalty),
+                                                       lift_speed_free=float(self.lift_speed_free)))
 
 
 @dataclass(frozen=True)
@@ -360,6 +372,8 @@ class TrainConfig:
             ([f"grasp precision reward {w:g}"] if (w := self.task.grasp_precision_reward) else []) + \
             ([f"touch penalty {w:g}"] if (w := self.task.touch_penalty) else []) + \
             ([f"closing descent penalty {w:g}"] if (w := self.task.closing_descent_penalty) else []) + \
+            ([f"lift speed penalty {w:g} above {self.task.lift_speed_free:g}"] if (w := self.task.lift_speed_penalty)
+             else []) + \
             ([f"grip force x{f:g}"] if (f := self.task.grip_force_scale) != 1.0 else []) + \
             ([f"max displacement {1000 * d:g} mm"] if (d := self.task.max_displacement) != 0.02 else []) + \
             ([f"close radius {1000 * r:g} mm"] if (r := self.task.close_radius) else [])

@@ -43,7 +43,8 @@ Reward
     dense: sum of `RewardWeights` x terms, each raw term in `info["reward_terms"]`: reach = 1 - tanh(10 |p|),
     precision = 1 - tanh(50 |p|) (weight 0 by default), grasp_precision = held x (1 - tanh(50 |p|)) (weight 0 by
     default), grasp = held, lift = held x min(lift / lift_height, 1), touch = a pad on the object not held and
-    closing_descent = max(0, -a_z) while the jaws close on an object not held (both subtracted, weight 0 by default),
+    closing_descent = max(0, -a_z) while the jaws close on an object not held, fast_lift = held x max(0, a_z - free)
+    with free = `RewardWeights.lift_speed_free` (the three subtracted, weight 0 by default),
     success = 1 on the success step (plus, with `RewardWeights.fill_horizon`, the per-step maximum for each remaining
     step, weighted by `fill_discount`^k).
     sparse: the success term.
@@ -110,6 +111,12 @@ class RewardWeights:
     closing_descent_penalty: float = 0.0
     """Subtracted x max(0, -a_z) per step while the jaws close on an object not yet held: closing while still
     descending (the x1.25 policies' z command up to the hold is -0.47, the oracle's -0.09). 0 (the default): off."""
+    lift_speed_penalty: float = 0.0
+    """Subtracted x max(0, a_z - lift_speed_free) per step while the object is held: a lift faster than that share of
+    full speed (the scripted oracle lifting at 0.3 of full speed slips less than at full speed, and capping a trained
+    policy's z command at 0.3 once it holds halves its slips). 0 (the default): off."""
+    lift_speed_free: float = 0.3
+    """The z command (share of full speed) a held object may rise at without `lift_speed_penalty`."""
     lift: float = 2.0
     """Held x fraction of the lift height reached."""
     success: float = 10.0
@@ -259,10 +266,13 @@ class TaskConfig:
         for name in ("reach", "precision", "grasp_precision", "grasp", "lift", "success"):
             if not math.isfinite(getattr(self.reward_weights, name)):
                 raise ValueError(f"reward_weights.{name} must be finite")
-        for name in ("touch_penalty", "closing_descent_penalty"):
+        for name in ("touch_penalty", "closing_descent_penalty", "lift_speed_penalty"):
             if not (math.isfinite(getattr(self.reward_weights, name)) and getattr(self.reward_weights, name) >= 0):
                 raise ValueError(f"reward_weights.{name} must be finite and >= 0 (it is subtracted), "
                                  f"got {getattr(self.reward_weights, name)}")
+        if not 0 <= self.reward_weights.lift_speed_free < 1:
+            raise ValueError(f"reward_weights.lift_speed_free must lie in [0, 1) (a share of full speed), "
+                             f"got {self.reward_weights.lift_speed_free}")
         discount = self.reward_weights.fill_discount
         if not 0 < discount <= 1:
             raise ValueError(f"reward_weights.fill_discount must lie in (0, 1], got {discount}")
@@ -548,13 +558,14 @@ class GraspLiftEnv(gym.Env):
         if unstable:  # MuJoCo's automatic reset state means nothing: report the last finite observation
             state["p"] = self._last_p
         self._last_p = state["p"]
-        terms = self._reward_terms(state, descent_while_closing)
+        terms = self._reward_terms(state, descent_while_closing, float(act[2]))
         if cfg.reward_mode == "dense":
             w = cfg.reward_weights
             reward = (w.reach * terms["reach"] + w.precision * terms["precision"]
                       + w.grasp_precision * terms["grasp_precision"] + w.grasp * terms["grasp"]
                       + w.lift * terms["lift"] + w.success * terms["success"]
-                      - w.touch_penalty * terms["touch"] - w.closing_descent_penalty * terms["closing_descent"])
+                      - w.touch_penalty * terms["touch"] - w.closing_descent_penalty * terms["closing_descent"]
+                      - w.lift_speed_penalty * terms["fast_lift"])
             if terms["success"] and w.fill_horizon:
                 per_step_max = w.reach + w.precision + w.grasp_precision + w.grasp + w.lift
                 reward += per_step_max * _fill_steps(cfg.horizon - self._steps, w.fill_discount)
@@ -632,7 +643,7 @@ class GraspLiftEnv(gym.Env):
         }
         return state
 
-    def _reward_terms(self, state: dict, descent_while_closing: float) -> dict[str, float]:
+    def _reward_terms(self, state: dict, descent_while_closing: float, lift_command: float) -> dict[str, float]:
         distance = math.sqrt(float(state["p"] @ state["p"]))
         held = float(state["grasped"])
         free = 1.0 - held
@@ -646,6 +657,7 @@ class GraspLiftEnv(gym.Env):
             "success": float(state["success"]),
             "touch": free * float(any(state["pads"])),
             "closing_descent": free * descent_while_closing,
+            "fast_lift": held * max(0.0, lift_command - self.config.reward_weights.lift_speed_free),
         }
 
     def _observation(self, state: dict) -> dict[str, np.ndarray]:
