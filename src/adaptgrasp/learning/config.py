@@ -76,7 +76,8 @@ class TaskOptions:
     lift_speed_penalty: float = 0.0
     """`RewardWeights.lift_speed_penalty`: subtracted x max(0, a_z - lift_speed_free) per step while the object is
     held (a lift faster than lift_speed_free of full speed, which shakes the object loose: the policies lift at full
-    speed, and capping their z command at 0.3 once they hold halves their slips). 0: off."""
+    speed, and capping their z command at 0.3 once they hold takes a quarter of their sampled slips,
+    benchmarks/results/lift_cap_probe_x1_seeds_3_to_5_300k.json). 0: off."""
     lift_speed_free: float = 0.3
     """`RewardWeights.lift_speed_free`: the share of full lift speed that lift_speed_penalty leaves free."""
     grip_force_scale: float = 1.0

@@ -114,7 +114,7 @@ class RewardWeights:
     lift_speed_penalty: float = 0.0
     """Subtracted x max(0, a_z - lift_speed_free) per step while the object is held: a lift faster than that share of
     full speed (the scripted oracle lifting at 0.3 of full speed slips less than at full speed, and capping a trained
-    policy's z command at 0.3 once it holds halves its slips). 0 (the default): off."""
+    policy's z command at 0.3 once it holds takes a quarter of its sampled slips). 0 (the default): off."""
     lift_speed_free: float = 0.3
     """The z command (share of full speed) a held object may rise at without `lift_speed_penalty`."""
     lift: float = 2.0
