@@ -27,7 +27,7 @@ def test_plan_validates_its_inputs(tmp_path):
     assert [(c.variant, c.seed, c.total_steps) for c in x1] == [("latent_env", s, 300_000) for s in (0, 1, 2)]
     assert {c.label for c in x1} == {"latent_env (p_t symlog, target entropy -1 to -3 from 100k, held target entropy "
                                      "-3, lr to 3e-05 from 100k, grasp precision reward 2, touch penalty 1.5, "
-                                     "closing descent penalty 3)"}
+                                     "closing descent penalty 3, lift speed penalty 3 above 0.3)"}
     # the other variants take the arm's settings as they are (the issue asks for identical settings)
     others = plan("targets-x1", tmp_path, variants=("latent", "visual"))["runs"]
     assert [(c.variant, c.held_target_entropy, c.p_transform, c.task) for _, c in others] == \

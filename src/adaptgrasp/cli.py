@@ -264,8 +264,9 @@ class Reproduce:
     report. Resumes where it stopped. Presets: smoke (minutes), default (latent_env and latent x 3 seeds, < 3 h on 2 CPU
     cores), targets (latent_env x 3 seeds at 300k under the x1.25 grip with the stacked reward terms, the
     learning-rate decay from 100k and the grip's own entropy target -3, ~2.3 h), targets-x1 (the benchmark as
-    specified, grip x1: the reward terms with the approach penalties tripled, p_t on a log scale, the decay, and
-    entropy targets of their own for the held and the free states, ~2 h with --parallel 3), paper."""
+    specified, grip x1: the reward terms with the approach penalties tripled and a penalty on lifting faster than 0.3
+    of full speed, p_t on a log scale, the decay, and entropy targets of their own for the held and the free states,
+    ~1.5 h with --parallel 3), paper."""
 
     preset: Literal["smoke", "default", "targets", "targets-x1", "paper"] = "default"
     out: str | None = None

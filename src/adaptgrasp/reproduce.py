@@ -75,22 +75,24 @@ PRESETS = {
     "targets-x1": Preset(
         variants=("latent_env",), seeds=(0, 1, 2),
         steps={v: 300_000 for v in VARIANTS},
-        train={"task": TaskOptions(grasp_precision_reward=2.0, touch_penalty=1.5, closing_descent_penalty=3.0),
+        train={"task": TaskOptions(grasp_precision_reward=2.0, touch_penalty=1.5, closing_descent_penalty=3.0,
+                                   lift_speed_penalty=3.0, lift_speed_free=0.3),
                "learning_rate_final": 3e-5, "lr_decay_from": 100_000, "p_transform": "symlog",
                "held_target_entropy": -3.0, "target_entropy_final": -3.0, "target_entropy_from": 100_000},
         grammar=None,
         description="the arm nearest issue 4's targets on the benchmark as specified (grip x1; benchmarks/results/"
-                    "learning_stronger_approach_penalties_x1_300k.json): sustained 0.95 with W 50k on 3/3 seeds "
-                    "(median 140k), training success over the last 100k 0.9815 / 0.9788 / 0.9809 (mean 0.9804, at "
-                    "the 0.98 target). latent_env x 3 seeds at 300k with --grasp-precision-reward 2 --touch-penalty "
-                    "1.5 --closing-descent-penalty 3.0, p_t on a log scale (--p-transform symlog), the learning rate "
-                    "decayed linearly from 3e-4 at 100k to 3e-5 at 300k, the held states' own entropy target "
-                    "(--held-target-entropy -3) and the free states' falling from -1 to -3 per dimension over "
-                    "100k-300k. On the AMD EPYC ~2 h with --parallel 3 (~112 min measured for three side by side), "
-                    "~2.9 h with the default two (estimated: a pair at ~50 steps/s each, then one alone at ~70), "
-                    "plus ~20 min for the grammar fit when it is missing. --variants latent visual train the other "
-                    "variants with the same settings (latent measured: benchmarks/results/"
-                    "learning_latent_x1_targets_arm_300k.json)",
+                    "learning_lift_speed_penalty_x1_seeds_3_to_5_300k.json, six seeds): sustained 0.95 with W 50k "
+                    "on 6/6 seeds (median 117.5k), training success over the last 100k 0.977-0.984 (mean 0.9812, "
+                    "4 of 6 seeds at 0.98). latent_env x 3 seeds at 300k with --grasp-precision-reward 2 "
+                    "--touch-penalty 1.5 --closing-descent-penalty 3.0 --lift-speed-penalty 3 --lift-speed-free 0.3 "
+                    "(a lift faster than 0.3 of full speed pays while the object is held), p_t on a log scale "
+                    "(--p-transform symlog), the learning rate decayed linearly from 3e-4 at 100k to 3e-5 at 300k, "
+                    "the held states' own entropy target (--held-target-entropy -3) and the free states' falling "
+                    "from -1 to -3 per dimension over 100k-300k. On the AMD EPYC ~1.5 h with --parallel 3 (~90 min "
+                    "measured for three side by side), ~2.9 h with the default two (estimated: a pair at ~50 steps/s "
+                    "each, then one alone at ~70), plus ~20 min for "
+                    "the grammar fit when it is missing. --variants latent visual train the other variants with the "
+                    "same settings",
     ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
