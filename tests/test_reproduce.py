@@ -72,3 +72,24 @@ def test_visual_runs_are_launched_first():
             for v, s in (("latent_env", 0), ("latent", 0), ("visual", 0), ("state", 0), ("visual", 1))]
     assert [str(run) for run, _ in launch_order(jobs)] == ["visual_0", "visual_1", "latent_env_0", "latent_0",
                                                            "state_0"]
+
+
+def test_a_run_saved_under_other_settings_is_refused_before_any_work(tmp_path):
+    """A finished run of an earlier version of a preset would otherwise be skipped as done and reported under the
+    preset's new label."""
+    import dataclasses
+
+    from adaptgrasp.reproduce import _check_saved_runs, reproduce
+
+    out = tmp_path / "x1"
+    run, config = plan("targets-x1", out)["runs"][0]
+    older = dataclasses.replace(config, task=dataclasses.replace(config.task, lift_speed_penalty=0.0))
+    assert older.differences(config) == ["task.lift_speed_penalty"]
+    assert config.differences(dataclasses.replace(config, total_steps=400_000)) == []  # extending a run is fine
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps(older.to_dict()))
+    with pytest.raises(ValueError, match=r"latent_env_seed0 holds a run .*task\.lift_speed_penalty"):
+        reproduce("targets-x1", out)
+    assert not (out / "grammar").exists()  # refused before the grammar fit started
+    (run / "config.json").write_text(json.dumps(config.to_dict()))  # the preset's own settings pass the check
+    _check_saved_runs(plan("targets-x1", out)["runs"], "targets-x1")

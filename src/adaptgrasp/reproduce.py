@@ -137,6 +137,16 @@ def plan(preset: str, out=None, variants=None, seeds=None) -> dict:
     return {"root": root, "grammar": grammar, "fit": _fit_config(p.grammar), "runs": runs}
 
 
+def _check_saved_runs(runs, preset: str) -> None:
+    """Before any work: a run folder saved under other settings (say, by an earlier version of the preset) would be
+    skipped as finished, or refused half-way by train, and its logs would enter the report under the wrong label."""
+    for run, config in runs:
+        saved = run / "config.json"
+        if saved.exists() and (diff := TrainConfig.from_dict(json.loads(saved.read_text())).differences(config)):
+            raise ValueError(f"{run} holds a run with settings other than preset {preset}'s (differing: "
+                             f"{', '.join(diff)}); move it aside or pass another --out")
+
+
 def _finished(run: Path, config: TrainConfig) -> bool:
     summary = run / "summary.json"
     return summary.exists() and json.loads(summary.read_text()).get("steps", 0) >= config.total_steps
@@ -232,6 +242,7 @@ def reproduce(preset: str = "default", out=None, variants=None, seeds=None, prog
     if not 1 <= parallel <= 8:
         raise ValueError(f"parallel must lie in [1, 8], got {parallel}")
     work = plan(preset, out, variants, seeds)
+    _check_saved_runs(work["runs"], preset)
     root: Path = work["root"]
     root.mkdir(parents=True, exist_ok=True)
     (root / "preset.json").write_text(json.dumps(

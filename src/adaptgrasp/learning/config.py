@@ -383,6 +383,15 @@ class TrainConfig:
     def to_dict(self) -> dict:
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
+    def differences(self, other: TrainConfig, ignore: tuple[str, ...] = ("total_steps",)) -> list[str]:
+        """The settings in which `other` differs from this config, task options as `task.<name>`: what a run folder
+        saved with one config would silently mix into a run with the other."""
+        def flat(d: dict, prefix: str = "") -> dict:
+            return {k2: v2 for k, v in d.items()
+                    for k2, v2 in (flat(v, f"{prefix}{k}.").items() if isinstance(v, dict) else [(prefix + k, v)])}
+        mine, theirs = flat(self.to_dict()), flat(other.to_dict())
+        return sorted(k for k in set(mine) | set(theirs) if k not in ignore and mine.get(k) != theirs.get(k))
+
     @classmethod
     def from_options(cls, options: dict) -> TrainConfig:
         """A config from plain options (JSON/TOML lists as tuples, `task` as a dict); unset fields take their

@@ -372,9 +372,7 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
         if not resume:
             raise ValueError(f"{out} already holds a run; pass --resume to continue it, or choose another --out")
         # through TrainConfig: a run saved before a setting existed ran with that setting's default
-        saved = TrainConfig.from_dict(json.loads(config_path.read_text())).to_dict()
-        mismatch = sorted(k for k in set(saved) | set(config.to_dict())
-                          if k != "total_steps" and saved.get(k) != config.to_dict().get(k))
+        mismatch = TrainConfig.from_dict(json.loads(config_path.read_text())).differences(config)
         if mismatch:
             raise ValueError(f"{out} holds a run with different {mismatch}; resume with the same options "
                              "(only --total-steps may change, to extend a run)")
