@@ -90,9 +90,8 @@ PRESETS = {
                     "the held states' own entropy target (--held-target-entropy -3) and the free states' falling "
                     "from -1 to -3 per dimension over 100k-300k. On the AMD EPYC ~1.5 h with --parallel 3 (~90 min "
                     "measured for three side by side), ~2.9 h with the default two (estimated: a pair at ~50 steps/s "
-                    "each, then one alone at ~70), plus ~20 min for "
-                    "the grammar fit when it is missing. --variants latent visual train the other variants with the "
-                    "same settings",
+                    "each, then one alone at ~70), plus ~20 min for the grammar fit when it is missing. --variants "
+                    "latent visual train the other variants with the same settings",
     ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
