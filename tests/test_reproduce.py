@@ -28,11 +28,15 @@ def test_plan_validates_its_inputs(tmp_path):
     assert {c.label for c in x1} == {"latent_env (p_t symlog, target entropy -1 to -3 from 100k, held target entropy "
                                      "-3, lr to 3e-05 from 100k, grasp precision reward 2, touch penalty 1.5, "
                                      "closing descent penalty 3, lift speed penalty 3 above 0.3)"}
-    # the other variants take the arm's settings as they are (the issue asks for identical settings)
+    # the other variants take the arm's settings as they are (the issue asks for identical settings); visual adds
+    # its encoder's own augmentation, which no other variant has
     others = plan("targets-x1", tmp_path, variants=("latent", "visual"))["runs"]
-    assert [(c.variant, c.held_target_entropy, c.p_transform, c.task) for _, c in others] == \
-        [(v, -3.0, "symlog", x1[0].task) for v in ("latent", "visual") for _ in (0, 1, 2)]
-    assert {c.label.split(" ", 1)[1] for _, c in others} == {x1[0].label.split(" ", 1)[1]}
+    assert [(c.variant, c.held_target_entropy, c.p_transform, c.task, c.image_shift) for _, c in others] == \
+        [(v, -3.0, "symlog", x1[0].task, 4 if v == "visual" else 0) for v in ("latent", "visual") for _ in (0, 1, 2)]
+    options = x1[0].label.split(" ", 1)[1]
+    shifted = options.replace("symlog,", "symlog, image shift 4,")
+    assert {c.label for _, c in others} == {f"latent {options}", f"visual {shifted}"}
+    assert all(c.image_shift == 0 for _, c in plan("default", tmp_path, variants=("visual",))["runs"])
 
 
 def test_reproduce_smoke_end_to_end(tmp_path, capsys):

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from adaptgrasp.learning.config import VARIANTS, TaskOptions, TrainConfig
@@ -32,6 +32,8 @@ class Preset:
     description: str
     log_every: int = 1000
     """The report's logging interval in steps (the paper's tables and figures: 1000)."""
+    variant_train: dict = field(default_factory=dict)
+    """Per-variant TrainConfig overrides on top of `train`, for options that exist for one variant only."""
 
 
 PRESETS = {
@@ -91,7 +93,9 @@ PRESETS = {
                     "from -1 to -3 per dimension over 100k-300k. On the AMD EPYC ~1.5 h with --parallel 3 (~90 min "
                     "measured for three side by side), ~2.9 h with the default two (estimated: a pair at ~50 steps/s "
                     "each, then one alone at ~70), plus ~20 min for the grammar fit when it is missing. --variants "
-                    "latent visual train the other variants with the same settings",
+                    "latent visual train the other variants with the same settings, visual with DrQ's random shift "
+                    "of its snapshots (--image-shift 4), its encoder's own augmentation",
+        variant_train={"visual": {"image_shift": 4}},
     ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
@@ -131,7 +135,7 @@ def plan(preset: str, out=None, variants=None, seeds=None) -> dict:
     for variant in variants:
         for seed in seeds:
             config = TrainConfig(variant=variant, seed=seed, total_steps=p.steps[variant], grammar=str(grammar),
-                                 **p.train)
+                                 **{**p.train, **p.variant_train.get(variant, {})})
             runs.append((root / "runs" / f"{variant}_seed{seed}", config))
     return {"root": root, "grammar": grammar, "fit": _fit_config(p.grammar), "runs": runs}
 
