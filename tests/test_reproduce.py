@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from adaptgrasp.cli import main
-from adaptgrasp.reproduce import plan
+from adaptgrasp.reproduce import Preset, plan
 
 
 def test_plan_validates_its_inputs(tmp_path):
@@ -97,3 +97,9 @@ def test_a_run_saved_under_other_settings_is_refused_before_any_work(tmp_path):
     assert not (out / "grammar").exists()  # refused before the grammar fit started
     (run / "config.json").write_text(json.dumps(config.to_dict()))  # the preset's own settings pass the check
     _check_saved_runs(plan("targets-x1", out)["runs"], "targets-x1")
+
+
+def test_preset_refuses_overrides_for_an_unknown_variant():
+    with pytest.raises(ValueError, match="variant_train.*visaul"):
+        Preset(variants=("visual",), seeds=(0,), steps={"visual": 10}, train={}, grammar=None, description="",
+               variant_train={"visaul": {"image_shift": 4}})

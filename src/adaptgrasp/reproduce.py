@@ -35,6 +35,12 @@ class Preset:
     variant_train: dict = field(default_factory=dict)
     """Per-variant TrainConfig overrides on top of `train`, for options that exist for one variant only."""
 
+    def __post_init__(self):
+        # a misspelt variant here would silently train that variant without its overrides
+        unknown = set(self.variant_train) - set(VARIANTS)
+        if unknown:
+            raise ValueError(f"Preset.variant_train: unknown variant(s) {sorted(unknown)}; accepted: {list(VARIANTS)}")
+
 
 PRESETS = {
     "smoke": Preset(
