@@ -629,6 +629,32 @@ def test_visual_image_shift_is_saved_with_the_run_and_used_for_both_cnns(tmp_pat
         assert image.dtype == torch.uint8  # shifted before scaling, a quarter of the bytes to gather
 
 
+def test_visual_snapshot_group_runs_each_cnn_on_one_snapshot_per_episode(tmp_path, monkeypatch):
+    from stable_baselines3.common.logger import configure
+
+    with pytest.raises(ValueError, match="snapshot_group 4 is for the visual variant only"):
+        TrainConfig(variant="latent", snapshot_group=4)
+    with pytest.raises(ValueError, match=r"snapshot_group must lie in \[1, 64\] and divide train.batch_size = 32"):
+        TrainConfig(variant="visual", snapshot_group=5, **TINY)
+    config = TrainConfig(variant="visual", total_steps=200, snapshot_group=4, held_target_entropy=-3,
+                         **{**TINY, "learning_starts": 50})
+    assert config.label == "visual (4 transitions per snapshot in a batch, held target entropy -3)"
+    out = tmp_path / "run"
+    train(out, config, progress=False)
+    model = restore(latest_checkpoint(out))
+    assert model.snapshot_group == 4 and load_policy(out).snapshot_group == 4
+    assert TrainConfig.from_dict({"variant": "visual"}).snapshot_group == 1  # runs saved before the option
+
+    shapes = []
+    for extractor in (model.critic.features_extractor, model.critic_target.features_extractor):
+        original = extractor.encode
+        monkeypatch.setattr(extractor, "encode", lambda image, original=original: (
+            shapes.append(tuple(image.shape)), original(image))[1])
+    model.set_logger(configure(None, []))
+    model.train(gradient_steps=2, batch_size=32)
+    assert [s[0] for s in shapes] == [8, 8, 8, 8]  # online and target CNN, 32 / 4 snapshots each, each update
+
+
 def _space(size=8):
     return spaces.Dict({"image": spaces.Box(0, 255, (4, size, size), np.uint8),
                         "p": spaces.Box(-np.inf, np.inf, (3,), np.float32)})
@@ -661,6 +687,68 @@ def test_snapshot_buffer_keeps_one_image_per_episode_and_returns_the_right_one()
     assert sample.observations["image"].shape == (32, 4, 8, 8)
     assert torch.equal(sample.observations["image"], sample.next_observations["image"])
     assert set(sample.observations) == {"image", "p"}
+
+
+def _tagged_buffer(lengths: tuple[int, int], steps: int, held: bool = False):
+    """A 2-env snapshot buffer of 64 rows, wrapped, whose episodes in column j all last lengths[j] steps; p holds
+    (episode id, step, 0) and the image the episode id, so a sample names the transitions it drew."""
+    from adaptgrasp.learning.visual import HeldSnapshotReplayBuffer
+
+    kind = HeldSnapshotReplayBuffer if held else SnapshotReplayBuffer
+    buffer = kind(128, _space(), spaces.Box(-1, 1, (4,), np.float32), device="cpu", n_envs=2, initial_slots=2)
+    episode, step = [0, 1], [0, 0]  # ids: even in column 0, odd in column 1
+    for _ in range(steps):
+        p = np.array([[episode[j], step[j], 0] for j in (0, 1)], np.float32)
+        obs = {"image": np.stack([np.full((4, 8, 8), episode[j] % 256, np.uint8) for j in (0, 1)]), "p": p}
+        done = np.array([step[j] == lengths[j] - 1 for j in (0, 1)])
+        buffer.add(obs, obs, np.zeros((2, 4)), np.zeros(2), done, [{"is_grasped": bool(j)} for j in (0, 1)])
+        for j in (0, 1):
+            episode[j], step[j] = (episode[j] + 2, 0) if done[j] else (episode[j], step[j] + 1)
+    return buffer
+
+
+def test_snapshot_buffer_samples_whole_episodes_with_every_transition_equally_likely():
+    """sample_episodes: k transitions of one stored episode per group, its one snapshot, and (columns of 3-step and
+    30-step episodes, a buffer that has wrapped) each stored transition drawn as often as under uniform sampling:
+    choosing episodes uniformly instead would draw the short episodes' transitions 10x as often."""
+    buffer = _tagged_buffer((3, 30), 200)
+    assert buffer.full
+    stored = {(int(buffer.observations["p"][r, j, 0]), int(buffer.observations["p"][r, j, 1]))
+              for r in range(64) for j in (0, 1)}
+    counts = dict.fromkeys(stored, 0)
+    np.random.seed(0)
+    for _ in range(400):
+        sample = buffer.sample_episodes(8, 4)
+        p, image = sample.observations["p"], sample.observations["image"]
+        assert image.shape == (8, 4, 8, 8) and p.shape == (32, 3)
+        assert torch.equal(sample.next_observations["image"], image)
+        ids = p[:, 0].reshape(8, 4)
+        assert torch.equal(ids, ids[:, :1].expand(8, 4))  # a group is one episode
+        assert torch.equal(image[:, 0, 0, 0].float(), ids[:, 0] % 256)  # and its snapshot
+        for e, t in p[:, :2].int().tolist():
+            counts[(e, t)] += 1  # KeyError: a transition the buffer no longer (or never) held
+    short = [c for (e, _), c in counts.items() if e % 2 == 0]
+    long = [c for (e, _), c in counts.items() if e % 2 == 1]
+    expected = 400 * 32 / len(stored)
+    assert abs(np.mean(short) / expected - 1) < 0.1 and abs(np.mean(long) / expected - 1) < 0.1
+    with pytest.raises(ValueError, match="per_episode >= 1"):
+        buffer.sample_episodes(8, 0)
+
+
+def test_snapshot_buffer_grouped_samples_keep_held_flags_and_survive_a_reload_from_before_the_option():
+    import pickle
+
+    buffer = _tagged_buffer((5, 7), 150, held=True)
+    sample = buffer.sample_episodes(4, 3)
+    column = sample.observations["p"][:, 0] % 2  # the test's info: column 1's states hold the object
+    assert torch.equal(sample.next_held[:, 0], column)
+    # a buffer pickled before grouped sampling existed lacks oldest_row / column: recovered from slot_of
+    state = dict(buffer.__dict__)
+    oldest, columns = state.pop("oldest_row"), state.pop("column")
+    old = buffer.__class__.__new__(buffer.__class__)
+    old.__setstate__(pickle.loads(pickle.dumps(state)))
+    live = old.references > 0
+    assert np.array_equal(old.oldest_row[live], oldest[live]) and np.array_equal(old.column[live], columns[live])
 
 
 def test_snapshot_buffer_memory_at_500k_transitions_is_bounded():

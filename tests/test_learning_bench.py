@@ -12,7 +12,8 @@ def test_sac_update_benchmark_measures_each_setting():
     assert set(result["ms_per_update"]) == {"adam_threads2", "fused_adam_threads2", "fused_adam_threads1"}
     assert all(ms > 0 for ms in result["ms_per_update"].values())
     assert result["obs_dim"] == 45 and result["batch_size"] == 256
-    shifted = {"snapshot_sac_one_cnn_image_shift4", "snapshot_sac_one_cnn_image_shift4_contiguous"}
+    shifted = {"snapshot_sac_one_cnn_image_shift4", "snapshot_sac_one_cnn_image_shift4_contiguous",
+               "snapshot_sac_one_cnn_image_shift4_group4"}
     assert set(result["visual"]["ms_per_update"]) == {"sb3_sac_separate_cnns", "snapshot_sac_one_cnn"} | shifted
     assert set(result["visual"]["ms_per_update_threads1"]) == shifted
     assert all(ms > 0 for key in ("ms_per_update", "ms_per_update_threads1")

@@ -3,7 +3,8 @@
 `bench sac`: milliseconds per SAC update (SB3, batch 256, 256 x 256, the latent_env observation size) with the
 default and the fused Adam, on 2 and on 1 torch threads; the learner bounds training speed on a CPU. Also the
 visual variant's update, SB3's (separate actor and critic CNNs) against `SnapshotSAC`'s (one CNN), and the latter
-with DrQ's random-shift augmentation (TrainConfig.image_shift); on the heap settings training runs with
+with DrQ's random-shift augmentation (TrainConfig.image_shift), also on episode-grouped batches
+(TrainConfig.snapshot_group); on the heap settings training runs with
 (learning.heap.keep_freed_memory) and on glibc's defaults, each in a fresh process, with page faults per update.
 
 `bench observability`: can any policy of an observation act like the oracle? Behaviour cloning says.
@@ -215,7 +216,8 @@ def visual_updates(repeats: int, updates: int, seed: int = 0, keep_heap: bool = 
     contents; with page faults per update and the kernel's share of CPU time. keep_heap: `keep_freed_memory` first,
     as visual training does (it holds for the rest of the process: `sac_updates` runs each setting in its own).
     The shifted update also with the CNN's input in the contiguous (NCHW) layout, the layout before SnapshotCNN
-    took NHWC; that pair also on 1 torch thread (`ms_per_update_threads1`), as `reproduce` runs side by side."""
+    took NHWC, and with batches of 64 episodes x 4 transitions (TrainConfig.snapshot_group 4: each CNN on 64
+    snapshots); those three also on 1 torch thread (`ms_per_update_threads1`), as `reproduce` runs side by side."""
     import torch
     from stable_baselines3 import SAC
 
@@ -232,7 +234,9 @@ def visual_updates(repeats: int, updates: int, seed: int = 0, keep_heap: bool = 
             ("snapshot_sac_one_cnn", SnapshotSAC, SnapshotSACPolicy, {}),
             ("snapshot_sac_one_cnn_image_shift4", SnapshotSAC, SnapshotSACPolicy, shift4),
             ("snapshot_sac_one_cnn_image_shift4_contiguous", SnapshotSAC, SnapshotSACPolicy,
-             {**shift4, "channels_last": False}))
+             {**shift4, "channels_last": False}),
+            ("snapshot_sac_one_cnn_image_shift4_group4", SnapshotSAC, SnapshotSACPolicy,
+             {**shift4, "snapshot_group": 4}))
     for threads in (2, 1):
         torch.set_num_threads(threads)
         for name, learner, policy, extra in arms if threads == 2 else arms[2:]:

@@ -235,6 +235,11 @@ class TrainConfig:
     image_shift: int = 0
     """Visual only: DrQ's random-shift augmentation of the snapshots SAC samples, up to +-image_shift pixels of the
     64-pixel image (DrQ: 4 of 84); 0: none, as in the paper. Acting and evaluation see the snapshot unshifted."""
+    snapshot_group: int = 1
+    """Visual only: transitions per episode in a SAC batch (`learning.visual.SnapshotReplayBuffer.sample_episodes`):
+    batch_size / snapshot_group episodes, snapshot_group transitions of each, so the CNNs run on that many snapshots
+    instead of batch_size. Every transition keeps its chance of a place in the batch; the batch's transitions are no
+    longer independent. 1: SB3's independent transitions."""
     eval_every: int = 20_000
     eval_episodes: int = 50
     checkpoint_every: int = 50_000
@@ -245,8 +250,8 @@ class TrainConfig:
             raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
         require_ints("train", self, {"seed": 0, "total_steps": 1, "n_envs": 1, "gradient_steps": 1, "batch_size": 1,
                                      "buffer_size": 1, "learning_starts": 0, "demo_episodes": 0, "visual_features": 1,
-                                     "image_shift": 0, "lr_decay_from": 0, "target_entropy_from": 0,
-                                     "eval_every": 1, "eval_episodes": 1,
+                                     "image_shift": 0, "snapshot_group": 1, "lr_decay_from": 0,
+                                     "target_entropy_from": 0, "eval_every": 1, "eval_episodes": 1,
                                      "checkpoint_every": 1, "n_steps": 1})
         if not isinstance(self.overlap_updates, bool):
             raise ValueError(f"train.overlap_updates must be true or false, got {self.overlap_updates!r}")
@@ -283,6 +288,13 @@ class TrainConfig:
         if self.image_shift and self.variant != "visual":
             raise ValueError(f"train.image_shift {self.image_shift} is for the visual variant only (it shifts the "
                              "snapshot image)")
+        if self.snapshot_group != 1:
+            if self.variant != "visual":
+                raise ValueError(f"train.snapshot_group {self.snapshot_group} is for the visual variant only (it "
+                                 "groups the transitions that share a snapshot)")
+            if self.snapshot_group > 64 or self.batch_size % self.snapshot_group:
+                raise ValueError(f"train.snapshot_group must lie in [1, 64] and divide train.batch_size = "
+                                 f"{self.batch_size}, got {self.snapshot_group}")
         if not (-50 <= self.target_entropy <= 10):
             raise ValueError(f"train.target_entropy (per action dimension) must lie in [-50, 10], "
                              f"got {self.target_entropy}")
@@ -357,6 +369,7 @@ class TrainConfig:
             (["stale e"] if self.e_observed == "stale" else []) + \
             ([f"p_t {self.p_transform}"] if self.p_transform != "linear" else []) + \
             ([f"image shift {self.image_shift}"] if self.image_shift else []) + \
+            ([f"{self.snapshot_group} transitions per snapshot in a batch"] if self.snapshot_group != 1 else []) + \
             ([] if self.task.setpoint_error else ["no setpoint_error"]) + \
             ([f"gamma {self.gamma:g}"] if self.gamma != DEFAULT_GAMMA else []) + fill_option + \
             ([f"UTD {utd:g}"] if (utd := self.gradient_steps / self.n_envs) != DEFAULT_UTD else []) + \

@@ -92,6 +92,10 @@ class HeldFlags:
         np.random.set_state(state)
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
         np.random.set_state(after)
+        return self._attach(samples, batch_inds, env_indices)
+
+    def _attach(self, samples, batch_inds: np.ndarray, env_indices: np.ndarray):
+        """`samples` of these rows and columns with their held flags (also for the visual buffer's grouped batches)."""
         flags = (self.held[batch_inds, env_indices, None], self.next_held[batch_inds, env_indices, None])
         return self.samples_class(*samples, *map(self.to_torch, flags))
 

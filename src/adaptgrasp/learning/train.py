@@ -123,7 +123,7 @@ def build_model(config: TrainConfig, env):
         learner, policy = SnapshotSAC, SnapshotSACPolicy  # SnapshotSAC picks its snapshot replay buffer
         policy_kwargs.update(features_extractor_class=SnapshotCNN,
                              features_extractor_kwargs={"features_dim": config.visual_features})
-        extra["image_shift"] = config.image_shift
+        extra.update(image_shift=config.image_shift, snapshot_group=config.snapshot_group)
     elif config.e_scale != 1.0 or config.e_inputs != "both":
         from adaptgrasp.learning.context import CriticOnlyContextPolicy, GatedContextPolicy, ScaledContext
         from adaptgrasp.sim.physics import PARAM_NAMES

@@ -14,6 +14,11 @@ observation's snapshot, and the actor sees the CNN's output detached. `adaptgras
 Augmentation (opt-in, TrainConfig.image_shift): DrQ's random shift (Kostrikov et al. 2020), each sampled snapshot
 shifted by up to +-k pixels, independently for the online CNN and the target CNN; evaluation and acting see the
 snapshot as rendered.
+
+Episode-grouped batches (opt-in, TrainConfig.snapshot_group = k): the batch holds B/k episodes with k transitions
+each, so both CNNs run on B/k snapshots instead of B. Each transition still has probability 1/N of being any one of
+the N stored (an episode is picked in proportion to its stored transitions, then k of them uniformly, with
+replacement); what changes is that a batch's transitions are no longer independent draws.
 """
 
 from __future__ import annotations
@@ -107,19 +112,40 @@ class SnapshotReplayBuffer(DictReplayBuffer):
         self.images = np.zeros((slots, *self.image_space.shape), dtype=self.image_space.dtype)
         self.references = np.zeros(slots, dtype=np.int64)
         self.slot_of = np.full((self.buffer_size, n_envs), -1, dtype=np.int64)
+        # an episode's transitions fill consecutive rows of its env's column and leave oldest first, so its stored
+        # ones are the references[slot] rows from oldest_row[slot] on (what grouped sampling draws from)
+        self.oldest_row = np.zeros(slots, dtype=np.int64)
+        self.column = np.zeros(slots, dtype=np.int64)
         self._current = np.full(n_envs, -1, dtype=np.int64)  # the slot of each env's running episode
         self._free = list(range(slots - 1, -1, -1))
+
+    def __setstate__(self, state) -> None:
+        self.__dict__.update(state)
+        if "oldest_row" not in state:  # saved before grouped sampling: recover the rows from slot_of
+            self._index_episodes()
+
+    def _index_episodes(self) -> None:
+        self.oldest_row = np.zeros(len(self.images), dtype=np.int64)
+        self.column = np.zeros(len(self.images), dtype=np.int64)
+        rows = np.roll(np.arange(self.buffer_size), -self.pos) if self.full else np.arange(self.pos)  # oldest first
+        for env in range(self.n_envs):
+            slots = self.slot_of[rows, env]
+            stored, first = np.unique(slots, return_index=True)
+            keep = stored >= 0
+            self.oldest_row[stored[keep]], self.column[stored[keep]] = rows[first[keep]], env
 
     def _allocate(self) -> int:
         if not self._free:
             old = len(self.images)
             self.images = np.concatenate([self.images, np.zeros_like(self.images)])
-            self.references = np.concatenate([self.references, np.zeros_like(self.references)])
+            self.references, self.oldest_row, self.column = (
+                np.concatenate([a, np.zeros_like(a)]) for a in (self.references, self.oldest_row, self.column))
             self._free = list(range(2 * old - 1, old - 1, -1))
         return self._free.pop()
 
     def _release(self, slot: int) -> None:
         self.references[slot] -= 1
+        self.oldest_row[slot] = (self.oldest_row[slot] + 1) % self.buffer_size
         if self.references[slot] == 0 and slot not in self._current:
             self._free.append(int(slot))
 
@@ -129,6 +155,7 @@ class SnapshotReplayBuffer(DictReplayBuffer):
                 previous = self._current[env]
                 self._current[env] = slot = self._allocate()
                 self.images[slot] = obs["image"][env]
+                self.oldest_row[slot], self.column[slot] = self.pos, env
                 if previous >= 0 and self.references[previous] == 0:
                     self._free.append(int(previous))
             old = self.slot_of[self.pos, env]
@@ -143,10 +170,31 @@ class SnapshotReplayBuffer(DictReplayBuffer):
     def stored_images(self) -> int:
         return int((self.references > 0).sum())
 
+    def sample_episodes(self, episodes: int, per_episode: int, env=None):
+        """A batch of `episodes` x `per_episode` transitions, each episode's consecutive, whose observations' "image"
+        holds one snapshot per episode (`episodes` of them, in the batch's order). An episode is drawn with
+        probability proportional to its stored transitions (through a uniform transition of the buffer, as
+        `sample` draws), then its transitions uniformly with replacement: every transition's chance to fill a
+        given place of the batch is 1/N, as in `sample`."""
+        if episodes < 1 or per_episode < 1:
+            raise ValueError(f"sample_episodes needs episodes >= 1 and per_episode >= 1, got {episodes}, {per_episode}")
+        upper = self.buffer_size if self.full else self.pos
+        slots = self.slot_of[np.random.randint(0, upper, size=episodes), np.random.randint(0, self.n_envs, episodes)]
+        offsets = (np.random.random((episodes, per_episode)) * self.references[slots, None]).astype(np.int64)
+        rows = ((self.oldest_row[slots, None] + offsets) % self.buffer_size).ravel()
+        columns = np.repeat(self.column[slots], per_episode)
+        samples = self._gather(rows, columns, self.to_torch(self.images[slots]))
+        return self._attach(samples, rows, columns)
+
+    def _attach(self, samples, batch_inds: np.ndarray, env_indices: np.ndarray):
+        """What a mixin adds to grouped samples (`HeldFlags`: the held flags); here nothing."""
+        return samples
+
     def _get_samples(self, batch_inds: np.ndarray, env=None) -> DictReplayBufferSamples:
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
-        images = self.to_torch(self.images[self.slot_of[batch_inds, env_indices]])
+        return self._gather(batch_inds, env_indices, self.to_torch(self.images[self.slot_of[batch_inds, env_indices]]))
 
+    def _gather(self, batch_inds: np.ndarray, env_indices: np.ndarray, images: torch.Tensor) -> DictReplayBufferSamples:
         def gather(store):
             out = {key: self.to_torch(value[batch_inds, env_indices, :]) for key, value in store.items()}
             out["image"] = images  # the next observation of a transition belongs to the same episode
@@ -206,10 +254,14 @@ class SnapshotSAC(SplitTemperatures, SAC):
     the CNN output of this update's critic step, detached. image_shift > 0: random_shift on the sampled snapshots,
     drawn independently for the online and the target CNN. held_target_entropy: the held states' own temperature
     (`learning.split_entropy.SplitTemperatures`, with a HeldSnapshotReplayBuffer); no grip target, since the update
-    sums the log-probability over the dimensions."""
+    sums the log-probability over the dimensions. snapshot_group k > 1: batches of B/k episodes x k transitions
+    (`SnapshotReplayBuffer.sample_episodes`), each CNN run on the B/k snapshots and its features repeated k times."""
 
-    def __init__(self, *args, image_shift: int = 0, **kwargs):
+    def __init__(self, *args, image_shift: int = 0, snapshot_group: int = 1, **kwargs):
         self.image_shift = image_shift  # saved with the model, so a restored run goes on augmenting alike
+        self.snapshot_group = snapshot_group  # saved too: a restored run goes on sampling alike
+        if snapshot_group < 1 or kwargs.get("batch_size", 256) % snapshot_group:
+            raise ValueError(f"snapshot_group must be >= 1 and divide batch_size, got {snapshot_group}")
         if kwargs.get("grip_target_entropy") is not None:
             raise ValueError("SnapshotSAC has no grip target (its update sums the log-probability over dimensions)")
         held = kwargs.get("held_target_entropy") is not None
@@ -245,13 +297,18 @@ class SnapshotSAC(SplitTemperatures, SAC):
         encoder, target_encoder = self.critic.features_extractor, self.critic_target.features_extractor
         logs: dict[str, list[float]] = {k: [] for k in ("ent_coef", "held_ent_coef", "held_fraction", "ent_coef_loss",
                                                         "actor_loss", "critic_loss")}
+        group = self.snapshot_group  # load() runs __init__ first: models saved before the option read 1
+        per_transition = (lambda v: v) if group == 1 else (lambda v: v.repeat_interleave(group, dim=0))
         for gradient_step in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            if group == 1:
+                data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            else:
+                data = self.replay_buffer.sample_episodes(batch_size // group, group, env=self._vec_normalize_env)
             held, next_held = (data.held, data.next_held) if self.held_target_entropy is not None else (None, None)
             image = data.observations["image"]  # also the next observation's image: one snapshot per episode
             p, next_p = data.observations["p"], data.next_observations["p"]  # join makes them float
             online_image = self._scaled(random_shift(image, self.image_shift))
-            v = encoder.encode(online_image)
+            v = per_transition(encoder.encode(online_image))
             v_fixed = v.detach()
 
             actions_pi, log_prob = self._pi(encoder.join(v_fixed, p))
@@ -275,7 +332,7 @@ class SnapshotSAC(SplitTemperatures, SAC):
                 next_actions, next_log_prob = self._pi(encoder.join(v_fixed, next_p))
                 # unshifted, both CNNs read the one scaled batch; shifted, the target draws its own shift
                 target_image = self._scaled(random_shift(image, self.image_shift)) if self.image_shift else online_image
-                next_v = target_encoder.encode(target_image)
+                next_v = per_transition(target_encoder.encode(target_image))
                 next_features = target_encoder.join(next_v, next_p)
                 next_q = torch.min(torch.cat(self._q(self.critic_target, next_features, next_actions), dim=1),
                                    dim=1, keepdim=True).values
