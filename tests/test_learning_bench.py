@@ -26,7 +26,9 @@ def test_sac_update_benchmark_measures_each_setting():
     # summed over the settings: one setting's glibc-default run can fault nothing in a 2-update sample (seen on CI)
     faults, default_faults = result["visual"]["page_faults_per_update"], default["page_faults_per_update"]
     assert sum(faults.values()) < sum(default_faults.values()) / 4
-    for name in faults:
+    # each setting that moves whole 16 MB snapshot batches; the grouped arm's batches are a quarter of that, which
+    # glibc's defaults mostly serve from the heap too (34 faults per update against 19,000 ungrouped, measured)
+    for name in faults.keys() - {"snapshot_sac_one_cnn_image_shift4_group4"}:
         assert faults[name] <= default_faults[name] / 4, name
     with pytest.raises(ValueError, match="repeats"):
         sac_updates(repeats=0)
