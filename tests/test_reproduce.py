@@ -29,14 +29,16 @@ def test_plan_validates_its_inputs(tmp_path):
                                      "-3, lr to 3e-05 from 100k, grasp precision reward 2, touch penalty 1.5, "
                                      "closing descent penalty 3, lift speed penalty 3 above 0.3)"}
     # the other variants take the arm's settings as they are (the issue asks for identical settings); visual adds
-    # its encoder's own augmentation, which no other variant has
+    # its encoder's own augmentation and its episode-grouped batches, which only a snapshot learner has
     others = plan("targets-x1", tmp_path, variants=("latent", "visual"))["runs"]
-    assert [(c.variant, c.held_target_entropy, c.p_transform, c.task, c.image_shift) for _, c in others] == \
-        [(v, -3.0, "symlog", x1[0].task, 4 if v == "visual" else 0) for v in ("latent", "visual") for _ in (0, 1, 2)]
+    assert [(c.variant, c.held_target_entropy, c.p_transform, c.task, c.image_shift, c.snapshot_group)
+            for _, c in others] == [(v, -3.0, "symlog", x1[0].task, *((4, 4) if v == "visual" else (0, 1)))
+                                    for v in ("latent", "visual") for _ in (0, 1, 2)]
     options = x1[0].label.split(" ", 1)[1]
-    shifted = options.replace("symlog,", "symlog, image shift 4,")
+    shifted = options.replace("symlog,", "symlog, image shift 4, 4 transitions per snapshot in a batch,")
     assert {c.label for _, c in others} == {f"latent {options}", f"visual {shifted}"}
-    assert all(c.image_shift == 0 for _, c in plan("default", tmp_path, variants=("visual",))["runs"])
+    assert all(c.image_shift == 0 and c.snapshot_group == 1
+               for _, c in plan("default", tmp_path, variants=("visual",))["runs"])
 
 
 def test_reproduce_smoke_end_to_end(tmp_path, capsys):
