@@ -101,9 +101,9 @@ PRESETS = {
                     "each, then one alone at ~70), plus ~20 min for the grammar fit when it is missing. --variants "
                     "latent visual train the other variants with the same settings, visual with DrQ's random shift "
                     "of its snapshots (--image-shift 4), its encoder's own augmentation, and its update on batches "
-                    "of 64 episodes x 4 transitions (--snapshot-group 4): ~3x faster, and at 300k between latent and "
-                    "latent_env (benchmarks/results/learning_visual_snapshot_group4_300k.json; ~3 h per pair of "
-                    "visual seeds side by side, estimated from the measured 28-32 steps/s each)",
+                    "of 64 episodes x 4 transitions (--snapshot-group 4): ~3x faster, and at 300k level with latent over "
+                    "three seeds (benchmarks/results/learning_visual_snapshot_group4_300k_three_seeds.json; ~3 h per "
+                    "pair of visual seeds side by side, estimated from the measured 28-32 steps/s each)",
         variant_train={"visual": {"image_shift": 4, "snapshot_group": 4}},
     ),
     "paper": Preset(
