@@ -60,8 +60,9 @@ PRESETS = {
         train={}, grammar=None,
         description="latent_env and latent x 3 seeds at 100k steps each, two runs side by side (~33 min a pair at "
                     "the measured ~51 steps/s each, ~1.7 h for the six, plus ~26 min for the grammar fit when it is "
-                    "missing: ~2.1 h here, estimated); visual only on request (--variants visual): its CNN makes an "
-                    "update ~11x dearer (238 ms with SnapshotSAC), ~3.5 h for 100k steps on this CPU (estimated)",
+                    "missing: ~2.1 h here, estimated; one call measured 58 min on a newer AMD EPYC); visual only "
+                    "on request (--variants visual): its CNN makes an update ~11x dearer (238 ms with SnapshotSAC), "
+                    "~3.5 h for 100k steps on this CPU (estimated)",
     ),
     "targets": Preset(
         variants=("latent_env",), seeds=(0, 1, 2),
@@ -101,8 +102,8 @@ PRESETS = {
                     "each, then one alone at ~70), plus ~20 min for the grammar fit when it is missing. --variants "
                     "latent visual train the other variants with the same settings, visual with DrQ's random shift "
                     "of its snapshots (--image-shift 4), its encoder's own augmentation, and its update on batches "
-                    "of 64 episodes x 4 transitions (--snapshot-group 4): ~3x faster, and at 300k level with latent over "
-                    "three seeds (benchmarks/results/learning_visual_snapshot_group4_300k_three_seeds.json; ~3 h per "
+                    "of 64 episodes x 4 transitions (--snapshot-group 4): ~3x faster, and at 300k level with latent "
+                    "over three seeds (benchmarks/results/learning_visual_snapshot_group4_300k_three_seeds.json; ~3 h per "
                     "pair of visual seeds side by side, estimated from the measured 28-32 steps/s each)",
         variant_train={"visual": {"image_shift": 4, "snapshot_group": 4}},
     ),
