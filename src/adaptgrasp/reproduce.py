@@ -103,8 +103,8 @@ PRESETS = {
                     "latent visual train the other variants with the same settings, visual with DrQ's random shift "
                     "of its snapshots (--image-shift 4), its encoder's own augmentation, and its update on batches "
                     "of 64 episodes x 4 transitions (--snapshot-group 4): ~3x faster, and at 300k level with latent "
-                    "over three seeds (benchmarks/results/learning_visual_snapshot_group4_300k_three_seeds.json; ~3 h per "
-                    "pair of visual seeds side by side, estimated from the measured 28-32 steps/s each)",
+                    "over three seeds (benchmarks/results/learning_visual_snapshot_group4_300k_three_seeds.json; ~3 h "
+                    "per pair of visual seeds side by side, estimated from the measured 28-32 steps/s each)",
         variant_train={"visual": {"image_shift": 4, "snapshot_group": 4}},
     ),
     "paper": Preset(
