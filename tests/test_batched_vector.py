@@ -46,7 +46,7 @@ def test_auto_reset_reports_the_terminal_observation(pair):
         for i in np.flatnonzero(dones):
             dones_seen += 1
             info = infos[i]
-            assert set(info["terminal_observation"]) == {"p", "e"}
+            assert set(info["terminal_observation"]) == {"p", "e", "proprio"}
             assert info["TimeLimit.truncated"] == (info["failure"] in ("no_grasp", "insufficient_lift"))
             np.testing.assert_array_equal(obs["e"][i], info["reset_info"]["e"])  # obs is the new episode's
     assert dones_seen >= 4

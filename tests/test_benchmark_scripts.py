@@ -65,7 +65,7 @@ def test_oracle_ceiling_replays_the_study_episodes_and_skips_observation_shifts(
     result = json.loads(_script("oracle_ceiling.py", study).stdout)
     grid, noisy = result["evaluations"]
     assert noisy["name"] == "noisy_e" and "e_noise" in noisy["skipped"]
-    env = GraspLiftEnv(TrainConfig().task.task_config())
+    env = GraspLiftEnv(TrainConfig().task_config())
     for cell, mass in zip(grid["cells"], (0.6, 1.6)):
         assert cell["physics"] == {"mass_scale": mass} and cell["policy_mean"] is None
         for mode in ("fixed", "adaptive"):
@@ -236,15 +236,17 @@ def test_grip_force_ceiling_scales_each_grippers_force_and_replays_the_same_epis
 
 
 def test_diagnostics_rebuild_the_runs_observation(tmp_path, tiny_state_run):
-    """_run.load_run gives the policy what it saw in training (here its symlog p_t), not the default observation."""
-    run = tiny_state_run(tmp_path / "run", 200, p_transform="symlog")
+    """_run.load_run gives the policy what it saw in training (here a task without randomized physics), not the
+    default task."""
+    run = tiny_state_run(tmp_path / "run", 200)
     sys.path.insert(0, str(SCRIPTS))
     try:
         from _run import load_run
     finally:
         sys.path.remove(str(SCRIPTS))
-    config, _, env = load_run(str(run))
-    assert config.p_transform == "symlog" and env.p_transform == "symlog"
+    config, policy, env = load_run(str(run))
+    assert not config.task.randomize_physics and not env.unwrapped.config.randomize_physics
+    assert env.observation_space == policy.observation_space
     env.close()
 
 
@@ -275,20 +277,51 @@ def test_update_floor_counts_the_updates_matrix_products_and_their_flops():
     assert bad.returncode != 0 and "--gemm-repeats must be >= 1, got 0" in bad.stderr
 
 
-def test_overlap_speed_resumes_copies_of_a_run_each_way_and_leaves_the_run_alone(tmp_path):
-    from adaptgrasp.learning.config import TaskOptions, TrainConfig
-    from adaptgrasp.learning.train import train
 
-    run = tmp_path / "run"
-    easy = TaskOptions(randomize_physics=False, object_ids=("box/0",), gripper_ids=(0,))
-    train(run, TrainConfig(variant="state", total_steps=200, n_envs=2, gradient_steps=1, learning_starts=100,
-                           batch_size=32, buffer_size=2_000, net_arch=(32, 32), eval_every=200, eval_episodes=1,
-                           checkpoint_every=200, demo_episodes=2, task=easy), progress=False, threads=1)
-    before = sorted((p.relative_to(run), p.stat().st_mtime_ns) for p in run.rglob("*"))
-    result = json.loads(_script("overlap_speed.py", run, "--steps", 40, "--rounds", 1, "--threads", 1).stdout)
-    assert result["resumed_from_step"] == 200 and result["run_label"] == "state"
-    (row,) = result["rows"]
-    assert row["torch_threads"] == 1 and all(len(v) == 1 and v[0] > 0 for v in row["steps_per_s"].values())
-    assert sorted((p.relative_to(run), p.stat().st_mtime_ns) for p in run.rglob("*")) == before
-    bad = _script("overlap_speed.py", tmp_path / "nothing", check=False)
-    assert bad.returncode != 0 and "holds no training run with a checkpoint" in bad.stderr
+
+def test_seed_summary_reports_each_arms_window_success_sustained_threshold_and_held_out_success(tmp_path):
+    """Synthetic run folders with known episode outcomes and eval folders with known records."""
+    import csv
+
+    from adaptgrasp.learning.config import TrainConfig
+
+    def run(name, variant, seed, late_success):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "config.json").write_text(json.dumps(TrainConfig(variant=variant, seed=seed,
+                                                                   total_steps=200_000).to_dict()))
+        with (folder / "episodes.csv").open("w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(["step", "success", "return", "length", "failure"])
+            for i in range(4_000):  # one episode per 50 steps: failing for the first 100k, then late_success
+                step = (i + 1) * 50
+                success = step > 100_000 and (i % 100) < 100 * late_success
+                writer.writerow([step, int(success), 1.0, 50, "" if success else "slip"])
+        return folder
+
+    def evaluation(name, folder, successes):
+        out = tmp_path / name
+        out.mkdir()
+        records = [{"cell": 0, "seed": i, "success": s, "return": float(s), "length": 10, "failure": "none" if s
+                    else "slip"} for i, s in enumerate(successes)]
+        (out / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+        (out / "summary.json").write_text(json.dumps({
+            "run": str(folder), "variant": "x", "seed": 0, "policy_step": 200_000, "episodes": len(records),
+            "success_rate": sum(successes) / len(records), "success_ci95": [0, 1], "spec": {"episodes": 4},
+            "cells": [{"physics": {}, "outcome_rates": {}}], "train_config": json.loads((folder / "config.json")
+                                                                                          .read_text())}))
+        return out
+
+    env_runs = [run(f"env{s}", "latent_env", s, 1.0) for s in (0, 1)]
+    latent_runs = [run(f"lat{s}", "latent", s, 0.9) for s in (0, 1)]
+    evals = [evaluation(f"e_env{s}", r, [True, True, True, True]) for s, r in enumerate(env_runs)]
+    evals += [evaluation(f"e_lat{s}", r, [True, False, True, False]) for s, r in enumerate(latent_runs)]
+    result = json.loads(_script("seed_summary.py", *env_runs, *latent_runs, "--evals", *evals).stdout)
+    env, latent = result["arms"]["latent_env"], result["arms"]["latent"]
+    assert env["window_training_success"]["mean"] == 1.0 and latent["window_training_success"]["mean"] == 0.9
+    assert env["seeds"][0]["window"] == [100_000, 200_000]  # the last 100k of the run
+    assert env["W50k_met"] == "2/2" and env["N_0.95_W50k_median"] is not None and latent["W50k_met"] == "0/2"
+    assert (env["held_out_success"]["mean"], latent["held_out_success"]["mean"]) == (1.0, 0.5)
+    paired = result["paired_held_out"]
+    assert (paired["a_arm"], paired["b_arm"]) == ("latent_env", "latent")
+    assert paired["success"]["difference"] == 0.5

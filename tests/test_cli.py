@@ -10,8 +10,15 @@ from adaptgrasp.cli import main
 def test_scripted_json_reports_failures_with_physics(capsys):
     assert main(["scripted", "--episodes", "4", "--json", "--physics", "mu_obj=0.2", "mass_scale=1.6"]) == 0
     result = json.loads(capsys.readouterr().out)
-    assert result["episodes"] == 4 and 0.0 <= result["success_rate"] <= 1.0
-    assert result["forced_physics"] == {"mu_obj": 0.2, "mass_scale": 1.6}
+    forced = {"mu_obj": 0.2, "mass_scale": 1.6}
+    assert result["episodes"] == 4 and result["forced_physics"] == forced
+    # the command's numbers are the oracle's on the same seeded episodes, run through the API
+    from adaptgrasp.sim.scripted import ScriptedController, run_episodes
+    from adaptgrasp.sim.task import GraspLiftEnv
+
+    records = run_episodes(GraspLiftEnv(snapshot=False), ScriptedController("fixed"), 4, 0, {"physics": forced})
+    assert result["success_rate"] == sum(r["success"] for r in records) / 4
+    assert [f["seed"] for f in result["failed_episodes"]] == [r["seed"] for r in records if not r["success"]]
     assert sum(result["failures"].values()) == len(result["failed_episodes"]) == round(4 * (1 - result["success_rate"]))
     for failed in result["failed_episodes"]:
         assert failed["physics"]["mu_obj"] == 0.2 and failed["failure"]
@@ -76,18 +83,26 @@ def test_train_command_takes_every_variant_with_its_own_e_scale_default(variant,
     from adaptgrasp.cli import Train
 
     config = tyro.cli(Train, args=["--out", "x", "--variant", variant]).config
-    assert config.variant == variant and config.e_scale == e_scale and config.label == variant
+    assert config.variant == variant and config.input_e_scale == e_scale and config.label == variant
 
 
-@pytest.mark.parametrize("args, gamma, fill", [([], 0.9, 0.9), (["--gamma", "0.95"], 0.95, 0.95),
-                                               (["--gamma", "0.8", "--fill-discount", "1"], 0.8, 1.0)])
-def test_train_command_fill_discount_follows_the_gamma_given(args, gamma, fill):
+def test_train_command_defaults_are_the_recommended_configuration_and_take_reward_weights_as_one_mapping():
     import tyro
 
     from adaptgrasp.cli import Train
+    from adaptgrasp.learning.config import TrainConfig
 
-    config = tyro.cli(Train, args=["--out", "x", *args]).config
-    assert (config.gamma, config.task.fill_discount) == (gamma, fill)
+    assert tyro.cli(Train, args=["--out", "x"]).config == TrainConfig()
+    config = tyro.cli(Train, args=["--out", "x", "--reward.touch", "-0.5", "--gamma", "0.95",
+                                   "--visual.image-shift", "2"]).config
+    assert config.reward == {**TrainConfig().reward, "touch": -0.5} and config.visual.image_shift == 2
+    task = config.task_config()
+    assert task.reward_weights["touch"] == -0.5 and task.fill_discount == 0.95  # the fill follows gamma
+
+
+def test_train_help_fits_on_two_screens(capsys):
+    assert main(["train", "--help"]) == 0
+    assert len(capsys.readouterr().out.splitlines()) <= 120
 
 
 def test_train_command_refuses_e_scale_off_latent_env(capsys):

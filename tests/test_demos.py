@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 from gymnasium import spaces
-from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
+from stable_baselines3.common.buffers import ReplayBuffer
 
 from adaptgrasp.learning.demos import add_to_buffer, scripted_transitions
 from adaptgrasp.learning.variants import make_variant_env
@@ -62,18 +62,6 @@ def test_add_to_buffer_marks_the_states_that_hold_the_object():
     assert buffer.next_held[:3].T.tolist() == [[0, 1, 1], [0, 1, 1], [0, 0, 0], [0, 1, 1]]
     assert buffer.held[:3].T.tolist() == [[0, 0, 1], [0, 0, 0], [0, 0, 0], [0, 0, 1]]
     assert buffer.current_held.tolist() == [0, 0, 0, 0]  # every column ended with an episode
-
-
-def test_oracle_episodes_give_n_step_returns_that_stop_at_episode_ends():
-    box = spaces.Box(-np.inf, np.inf, (2,), np.float32)
-    buffer = NStepReplayBuffer(100, box, spaces.Box(-1, 1, (1,), np.float32), device="cpu", n_envs=1,
-                               n_steps=3, gamma=0.5)
-    add_to_buffer(buffer, _toy_transitions())
-    samples = buffer._get_samples(np.array([0, 1, 3, 5]))
-    # 0 + .5 * 1 + .25 * 2; 1 + .5 * 2; 3 + .5 * 4 (cut by the time limit); 5 (terminal)
-    assert samples.rewards.ravel().tolist() == [1.0, 2.0, 5.0, 5.0]
-    assert samples.next_observations[:, 0].tolist() == [3, 3, 5, 6]
-    assert samples.discounts.ravel().tolist() == [0.125, 0.25, 0.25, 0.5]
 
 
 def test_add_to_buffer_refuses_an_unfinished_episode():

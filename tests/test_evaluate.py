@@ -154,16 +154,16 @@ def test_evaluate_run_writes_records_and_never_overwrites(tmp_path, tiny_state_r
         evaluate_run(tmp_path, tmp_path / "other", EvalSpec(episodes=1), progress=False)
 
 
-def test_evaluation_sees_p_t_as_its_run_was_trained(tmp_path, tiny_state_run, monkeypatch):
+def test_evaluation_runs_the_policy_on_its_runs_task_with_the_shift_on_top(tmp_path, tiny_state_run, monkeypatch):
     from adaptgrasp.learning import variants
 
     run = tmp_path / "run"
-    tiny_state_run(run, 200, p_transform="symlog")
+    tiny_state_run(run, 200, reward={"touch": 0.0})
     seen, make = [], variants.make_variant_env
-    monkeypatch.setattr(variants, "make_variant_env",
-                        lambda *a, **k: seen.append(k.get("p_transform")) or make(*a, **k))
-    evaluate_run(run, tmp_path / "eval", EvalSpec(episodes=1), progress=False)
-    assert seen == ["symlog"]  # a policy fed millimetre-resolved p_t in training is never evaluated on decimetres
+    monkeypatch.setattr(variants, "make_variant_env", lambda *a, **k: seen.append(k["task"]) or make(*a, **k))
+    evaluate_run(run, tmp_path / "eval", EvalSpec(episodes=1, clutter=1), progress=False)
+    (task,) = seen  # the run's own task (its reward, no physics randomization) under the evaluation's shift
+    assert task.reward_weights["touch"] == 0.0 and not task.randomize_physics and task.clutter == 1
 
 
 def test_evaluate_run_at_a_chosen_policy_step(tmp_path, tiny_state_run):

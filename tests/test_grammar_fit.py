@@ -14,9 +14,11 @@ from adaptgrasp.sim.task import GraspLiftEnv
 
 TINY = FitConfig(
     data=DatasetConfig(episodes=24, held_out_episodes=8, shard_size=12, grid=VoxelGrid(resolution=16)),
-    target_latents=(8, 16), target_steps=12, gripper_steps=6, fusion_steps=12, batch_size=8, width=4,
-    checkpoint_every=5, n_train_grippers=10,
+    target_latents=(8, 16), target_steps=80, gripper_steps=6, fusion_steps=150, batch_size=8, width=4,
+    checkpoint_every=40, n_train_grippers=10,
 )
+"""Small, and still long enough to learn: a fit that learned nothing fails the baselines below (at 12 steps per
+model it measured held-out IoU 0.07-0.17 against the mean shape's 0.43, and e RMSE at the level of predicting 0)."""
 
 
 @pytest.fixture(scope="module")
@@ -28,12 +30,19 @@ def fitted(tmp_path_factory):
 def test_fit_writes_artifacts_metrics_and_figures(fitted):
     out, metrics = fitted
     assert set(metrics["targets"]) == {f"target_{m}_{d}" for m in ("perceived", "privileged") for d in (8, 16)}
-    assert all(0.0 <= t["held_out_iou"] <= 1.0 for t in metrics["targets"].values())
+    # every target autoencoder beats one shape for all held-out targets (the voxels at least half the training
+    # targets occupy), on the same data
+    for name, t in metrics["targets"].items():
+        assert t["held_out_iou"] > t["mean_shape_iou"] > 0.2, name
     assert set(metrics["fusion"]) == {"latent_env", "latent"}
-    for m in metrics["fusion"].values():  # scored on the held-out objects and on the unseen-gripper split
+    for variant, m in metrics["fusion"].items():  # scored on the held-out objects and on the unseen-gripper split
         for scores in (m, m["held_out_grippers"]):
-            assert 0.0 <= scores["e_rmse"] < 2.0 and 0.0 <= scores["q_error_deg"] <= 180.0
-        assert m["held_out_grippers"] != {k: m[k] for k in ("e_rmse", "q_error_deg")}
+            assert scores["e_rmse_of_zero"] == pytest.approx(0.58, abs=0.08)  # e roughly uniform in [-1, 1]
+            if variant == "latent_env":  # e in its input: reconstructed well below predicting 0
+                assert scores["e_rmse"] < 0.85 * scores["e_rmse_of_zero"], scores
+            else:  # no e in its input: it cannot do much better than predicting 0
+                assert scores["e_rmse"] > 0.9 * scores["e_rmse_of_zero"], scores
+        assert m["held_out_grippers"] != {k: m[k] for k in ("e_rmse", "e_rmse_of_zero", "q_error_deg")}
     assert json.loads((out / "metrics.json").read_text())["artifacts"] == metrics["artifacts"]
     for name in ("losses.png", "target_encoding.png"):
         assert (out / "figures" / name).stat().st_size > 1000

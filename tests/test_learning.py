@@ -11,8 +11,9 @@ import torch
 from gymnasium import spaces
 
 from adaptgrasp.learning import visual
-from adaptgrasp.learning.config import TaskOptions, TrainConfig
-from adaptgrasp.learning.train import latest_checkpoint, load_policy, model_at, policy_steps, restore, train
+from adaptgrasp.learning.config import TaskOptions, TrainConfig, VisualOptions
+from adaptgrasp.learning.runs import latest_checkpoint, load_policy, model_at, policy_steps
+from adaptgrasp.learning.train import restore, train
 from adaptgrasp.learning.visual import SnapshotReplayBuffer, random_shift
 
 EASY = TaskOptions(randomize_physics=False, object_ids=("box/0",), gripper_ids=(0,))
@@ -31,37 +32,32 @@ def _rows(path):
     ("gamma", 1.0, "gamma"),
     ("n_envs", 100, "n_envs"),
     ("net_arch", (), "net_arch"),
-    ("n_steps", 0, "n_steps"),
-    ("n_steps", 50, "n_steps"),
     ("target_entropy", float("nan"), "target_entropy"),
     ("e_scale", 0.0, "e_scale"),
     ("e_scale", float("nan"), "e_scale"),
-    ("e_inputs", "actor", "e_inputs"),
-    ("e_inputs", "gate", "'both', 'critic' or 'gated'"),
     ("learning_rate_final", 1e-3, r"learning_rate_final must lie in \(0, learning_rate = 0.0003\]"),
     ("learning_rate_final", 0.0, "learning_rate_final"),
-    ("lr_decay_from", 10_000, "lr_decay_from needs train.learning_rate_final"),
+    ("anneal_from", 1.0, r"anneal_from must lie in \[0, 1\)"),
+    ("anneal_from", -0.1, "anneal_from"),
     ("target_entropy_final", 11.0, r"target_entropy_final \(per action dimension\) must lie in \[-50, 10\]"),
     ("target_entropy_final", float("nan"), "target_entropy_final"),
-    ("target_entropy_from", 10_000, "target_entropy_from needs train.target_entropy_final"),
-    ("target_entropy_until", 10_000, "target_entropy_until needs train.target_entropy_final"),
-    ("p_transform", "log", r"p_transform must be one of \['linear', 'symlog'\]"),
+    ("held_target_entropy", -60.0, r"held_target_entropy \(per action dimension\) must lie in \[-50, 10\]"),
+    ("reward", {"touhc": -1.0}, r"train.reward: unknown reward term\(s\) \['touhc'\]; accepted: \['reach'"),
+    ("reward", {"touch": float("inf")}, r"train.reward.touch must be a finite number in \[-100, 100\]"),
+    ("visual", VisualOptions(image_shift=17), r"visual.image_shift must lie in \[0, 16\]"),
+    ("visual", VisualOptions(snapshot_group=5), r"snapshot_group must lie in \[1, 64\] and divide train.batch_size"),
+    ("task", TaskOptions(object_region=0.5), r"train.task.object_region must lie in \[0, 0.2\] m"),
 ])
 def test_bad_training_config_names_the_field(field, value, match):
     with pytest.raises(ValueError, match=match):
         TrainConfig(**{field: value})
 
 
-def test_visual_variant_refuses_n_step_returns():
-    with pytest.raises(ValueError, match="n_steps must be 1 for the visual"):
-        TrainConfig(variant="visual", n_steps=3)
-
-
 def test_e_scale_is_for_the_variants_that_observe_e():
     for variant in ("latent", "visual"):
         with pytest.raises(ValueError, match="e_scale 0.25 is for the latent_env and state variants only"):
             TrainConfig(variant=variant, e_scale=0.25)
-    assert TrainConfig(variant="state", e_scale=0.25).label == "state (e_scale 0.25)"
+    assert TrainConfig(variant="state", e_scale=0.25).label == "state (e_scale=0.25)"
 
 
 def test_state_variant_scales_e_where_its_vector_holds_it():
@@ -82,110 +78,15 @@ def test_state_variant_scales_e_where_its_vector_holds_it():
     assert torch.equal(extractor.scale, expected)
 
 
-def test_e_inputs_critic_is_for_latent_env_only_and_names_its_arm():
-    with pytest.raises(ValueError, match="e_inputs 'critic' is for the latent_env variant only"):
-        TrainConfig(variant="latent", e_inputs="critic")
-    assert TrainConfig(variant="latent_env", e_inputs="critic").label == "latent_env (e to critic only)"
-    assert TrainConfig(variant="latent_env").label == "latent_env"
-
-
-def test_sac_settings_that_change_learning_name_their_arm():
-    # a report must never average a UTD-1 or low-entropy run with the default runs as seeds of one arm
-    assert TrainConfig(gradient_steps=8).label == "latent_env (UTD 1)"
-    assert TrainConfig(variant="latent", target_entropy=-2).label == "latent (target entropy -2)"
-    assert TrainConfig(n_steps=3, gradient_steps=2, n_envs=2).label == "latent_env (UTD 1, 3-step returns)"
-    assert TrainConfig(variant="state", gradient_steps=1, n_envs=2).label == "state"  # the default ratio, 0.5
-
-
-def test_p_transform_names_its_arm_reaches_the_training_envs_and_old_runs_read_linear():
-    from adaptgrasp.learning.train import variant_env_kwargs
-
-    config = TrainConfig(variant="state", p_transform="symlog")
-    assert config.label == "state (p_t symlog)" and variant_env_kwargs(config)["p_transform"] == "symlog"
-    assert TrainConfig.from_dict(config.to_dict()).p_transform == "symlog"
-    assert TrainConfig.from_dict({"variant": "latent"}).p_transform == "linear"  # runs saved before the option
-
-
-def test_precision_reward_names_its_arm_and_reaches_the_task():
-    config = TrainConfig(task=TaskOptions(precision_reward=1.0))
-    assert config.label == "latent_env (precision reward 1)"
-    assert config.task.task_config().reward_weights.precision == 1.0
-    assert TrainConfig().task.task_config().reward_weights.precision == 0.0
-    with pytest.raises(ValueError, match=r"task.precision_reward must lie in \[0, 10\]"):
-        TaskOptions(precision_reward=-1.0)
-
-
-def test_grip_force_scale_names_its_arm_and_scales_each_grippers_force():
-    from adaptgrasp.sim.task import GraspLiftEnv
-
-    config = TrainConfig(task=TaskOptions(grip_force_scale=1.25))
-    assert config.label == "latent_env (grip force x1.25)" and TrainConfig().label == "latent_env"
-    assert TrainConfig.from_dict(config.to_dict()).task.grip_force_scale == 1.25  # saved with the run
-    envs = [GraspLiftEnv(c.task.task_config()) for c in (TrainConfig(), config)]
-    nominal, strong = ((env.reset(seed=11), env.gripper)[1] for env in envs)
-    assert strong.id == nominal.id and strong.grip_force == pytest.approx(1.25 * nominal.grip_force)
-    assert np.array_equal(strong.normalized(), nominal.normalized())  # x_G, what the grammar sees, is unchanged
-    for env in envs:
-        env.close()
-    with pytest.raises(ValueError, match=r"task.grip_force_scale must lie in \[0.25, 10\]"):
-        TaskOptions(grip_force_scale=0.0)
-
-
-def test_close_radius_names_its_arm_and_reaches_the_task():
-    config = TrainConfig(task=TaskOptions(close_radius=0.004))
-    assert config.label == "latent_env (close radius 4 mm)"
-    assert TrainConfig.from_dict(config.to_dict()).task.close_radius == 0.004
-    assert TrainConfig.from_dict(TrainConfig().to_dict() | {"task": {}}).task.close_radius == 0.0
-    assert config.task.task_config().close_radius == 0.004
-    with pytest.raises(ValueError, match=r"task.close_radius must lie in \[0, 0.05\] m"):
-        TaskOptions(close_radius=-0.001)
-
-
-def test_max_displacement_names_its_arm_and_scales_the_tcp_step():
-    config = TrainConfig(task=TaskOptions(max_displacement=0.01))
-    assert config.label == "latent_env (max displacement 10 mm)"
-    assert TrainConfig.from_dict(config.to_dict()).task.max_displacement == 0.01  # saved with the run
-    assert TrainConfig.from_dict(TrainConfig().to_dict() | {"task": {}}).task.max_displacement == 0.02
-    assert config.task.task_config().max_displacement == 0.01
-    with pytest.raises(ValueError, match=r"task.max_displacement must lie in \[0.002, 0.1\] m"):
-        TaskOptions(max_displacement=0.5)
-
-
-def test_grasp_precision_reward_names_its_arm_and_reaches_the_task():
-    config = TrainConfig(task=TaskOptions(grasp_precision_reward=2.0))
-    assert config.label == "latent_env (grasp precision reward 2)"
-    weights = config.task.task_config().reward_weights
-    assert (weights.grasp_precision, weights.precision) == (2.0, 0.0)
-    assert TrainConfig().task.task_config().reward_weights.grasp_precision == 0.0
-    with pytest.raises(ValueError, match=r"task.grasp_precision_reward must lie in \[0, 10\]"):
-        TaskOptions(grasp_precision_reward=11.0)
-
-
-def test_approach_penalties_name_their_arm_and_reach_the_task():
-    config = TrainConfig(task=TaskOptions(touch_penalty=0.5, closing_descent_penalty=1.0))
-    assert config.label == "latent_env (touch penalty 0.5, closing descent penalty 1)"
-    weights = config.task.task_config().reward_weights
-    assert (weights.touch_penalty, weights.closing_descent_penalty) == (0.5, 1.0)
-    assert TrainConfig.from_dict(config.to_dict()).task.touch_penalty == 0.5  # saved with the run
-    default = TrainConfig.from_dict(TrainConfig().to_dict() | {"task": {}}).task.task_config().reward_weights
-    assert (default.touch_penalty, default.closing_descent_penalty) == (0.0, 0.0)  # runs saved before: off
-    for name in ("touch_penalty", "closing_descent_penalty"):
-        with pytest.raises(ValueError, match=rf"task.{name} must lie in \[0, 10\]"):
-            TaskOptions(**{name: -1.0})
-
-
-def test_lift_speed_penalty_names_its_arm_and_reaches_the_task():
-    config = TrainConfig(task=TaskOptions(lift_speed_penalty=2.0, lift_speed_free=0.4))
-    assert config.label == "latent_env (lift speed penalty 2 above 0.4)"
-    weights = config.task.task_config().reward_weights
-    assert (weights.lift_speed_penalty, weights.lift_speed_free) == (2.0, 0.4)
-    assert TrainConfig.from_dict(config.to_dict()).task.lift_speed_free == 0.4  # saved with the run
-    default = TrainConfig.from_dict(TrainConfig().to_dict() | {"task": {}}).task.task_config().reward_weights
-    assert default.lift_speed_penalty == 0.0  # runs saved before: off
-    with pytest.raises(ValueError, match=r"task.lift_speed_penalty must lie in \[0, 10\]"):
-        TaskOptions(lift_speed_penalty=-1.0)
-    with pytest.raises(ValueError, match=r"task.lift_speed_free must lie in \[0, 1\)"):
-        TaskOptions(lift_speed_free=1.0)
+def test_settings_that_change_learning_name_their_arm_and_bookkeeping_does_not():
+    # a report must never average a run with other learning settings with the default runs as seeds of one arm
+    assert TrainConfig().label == "latent_env"
+    assert TrainConfig(gradient_steps=8).label == "latent_env (gradient_steps=8)"
+    assert TrainConfig(variant="latent", target_entropy=-2).label == "latent (target_entropy=-2)"
+    assert TrainConfig(reward={"touch": 0.0}).label == "latent_env (reward.touch=0)"
+    assert TrainConfig(variant="visual", visual=VisualOptions(image_shift=0)).label == "visual (visual.image_shift=0)"
+    assert TrainConfig(visual=VisualOptions(image_shift=0)).label == "latent_env"  # read by visual only
+    assert TrainConfig(seed=3, total_steps=1000, eval_every=10, grammar="elsewhere").label == "latent_env"
 
 
 def test_scaled_context_multiplies_only_the_e_block():
@@ -256,31 +157,6 @@ def test_run_folder_logs_and_resume(tmp_path, grammar_dir):
     assert json.loads((out / "config.json").read_text())["total_steps"] == 900
 
 
-def test_n_step_run_keeps_its_returns_and_entropy_target_across_resume(tmp_path):
-    from stable_baselines3.common.buffers import NStepReplayBuffer
-
-    out = tmp_path / "run"
-    config = TrainConfig(variant="state", total_steps=300, n_steps=3, gamma=0.9, target_entropy=-2.0, **TINY)
-    train(out, config, progress=False)
-    model = restore(latest_checkpoint(out))
-    assert isinstance(model.replay_buffer, NStepReplayBuffer)
-    assert (model.replay_buffer.n_steps, model.replay_buffer.gamma) == (3, 0.9)
-    assert model.target_entropy == -2.0 * 4  # per action dimension x 4 dimensions
-    # the oracle episodes come first, one whole episode per column: every column's first episode ends in a done
-    first_rows = model.replay_buffer.dones[:50]
-    assert all(first_rows[:, j].any() for j in range(config.n_envs))
-    train(out, TrainConfig(variant="state", total_steps=600, n_steps=3, gamma=0.9, target_entropy=-2.0, **TINY),
-          resume=True, progress=False)
-    resumed = restore(latest_checkpoint(out))
-    assert resumed.num_timesteps == 600 and isinstance(resumed.replay_buffer, NStepReplayBuffer)
-    assert resumed.target_entropy == -8.0
-
-
-def test_lr_decay_start_must_lie_before_the_end():
-    with pytest.raises(ValueError, match=r"lr_decay_from must lie in \[0, total_steps = 1000\), got 1000"):
-        TrainConfig(total_steps=1000, learning_rate_final=3e-5, lr_decay_from=1000)
-
-
 def test_linear_decay_holds_then_falls_to_its_final_rate():
     from adaptgrasp.learning.train import LinearDecay
 
@@ -288,75 +164,59 @@ def test_linear_decay_holds_then_falls_to_its_final_rate():
     at = lambda step: decay(1 - step / 300_000)  # noqa: E731  (SB3 passes the progress remaining)
     assert at(0) == pytest.approx(3e-4) and at(100_000) == pytest.approx(3e-4)
     assert at(200_000) == pytest.approx(1.65e-4) and at(300_000) == pytest.approx(3e-5)
-    config = TrainConfig(learning_rate_final=3e-5, lr_decay_from=100_000)
-    assert config.label == "latent_env (lr to 3e-05 from 100k)"
-    assert TrainConfig.from_dict(config.to_dict()).learning_rate_final == 3e-5
-    assert TrainConfig.from_dict({"variant": "latent"}).learning_rate_final is None  # runs saved before: constant
+    from adaptgrasp.learning.train import anneal_start, learning_rate_schedule
+
+    default = learning_rate_schedule(TrainConfig())  # the recommended run: 3e-4, falling from a third of the way
+    assert (default.initial, default.final, default.decay_from) == (3e-4, 3e-5, 100_000)
+    assert anneal_start(TrainConfig(total_steps=1_200)) == 400
+    assert learning_rate_schedule(TrainConfig(learning_rate_final=None)) == 3e-4  # constant, as in the paper
+    assert TrainConfig(learning_rate_final=None).label == "latent_env (learning_rate_final=None)"
 
 
 def test_decayed_learning_rate_reaches_the_optimizers_and_follows_an_extended_run(tmp_path):
     out = tmp_path / "run"
-    options = dict(variant="state", learning_rate_final=1e-4, lr_decay_from=200, **TINY)
-    train(out, TrainConfig(total_steps=300, **options), progress=False)
+    options = dict(variant="state", learning_rate_final=1e-4, **TINY)
+    train(out, TrainConfig(total_steps=300, anneal_from=2 / 3, **options), progress=False)
     model = restore(latest_checkpoint(out))
     # the last update ran at step 300 (progress remaining 0): the final rate, in all three optimizers
     optimizers = (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer)
     assert [o.param_groups[0]["lr"] for o in optimizers] == pytest.approx([1e-4] * 3)
-    train(out, TrainConfig(total_steps=600, **options), resume=True, progress=False)
+    train(out, TrainConfig(total_steps=600, anneal_from=2 / 3, **options), resume=True, progress=False)
     resumed = restore(latest_checkpoint(out))
     assert resumed.critic.optimizer.param_groups[0]["lr"] == pytest.approx(1e-4)
-    # extended to 600, the decay spans 200-600: halfway at 400 (the saved 300-step schedule had ended there)
-    assert resumed.lr_schedule(1 - 400 / 600) == pytest.approx(2e-4)
+    # extended to 600 the schedule stretches with the run (a share of it, like SB3's progress): the decay spans
+    # 400-600, halfway at 500, and runs at the initial rate up to 400 (the saved 300-step schedule had ended at 300)
+    assert resumed.lr_schedule(1 - 500 / 600) == pytest.approx(2e-4)
+    assert resumed.lr_schedule(1 - 350 / 600) == pytest.approx(3e-4)
 
 
 def test_entropy_target_holds_then_moves_to_its_final_value():
     from adaptgrasp.learning.train import target_entropy_at
 
-    config = TrainConfig(target_entropy_final=-3.0, target_entropy_from=100_000)
+    config = TrainConfig()  # the recommended run: -1 per dimension, falling to -3 from a third of the way
     assert [target_entropy_at(config, s) for s in (0, 100_000, 200_000, 300_000, 400_000)] == \
         pytest.approx([-1.0, -1.0, -2.0, -3.0, -3.0])
-    assert target_entropy_at(TrainConfig(target_entropy=-2.0), 250_000) == -2.0  # no final: constant
-    assert config.label == "latent_env (target entropy -1 to -3 from 100k)"
-    assert TrainConfig.from_dict(config.to_dict()).target_entropy_final == -3.0
-    assert TrainConfig.from_dict({"variant": "latent"}).target_entropy_final is None  # runs saved before: constant
-    with pytest.raises(ValueError, match=r"target_entropy_from must lie in \[0, total_steps = 1000\), got 1000"):
-        TrainConfig(total_steps=1000, target_entropy_final=-3.0, target_entropy_from=1000)
-
-
-def test_entropy_target_can_reach_its_final_value_before_the_run_ends():
-    from adaptgrasp.learning.train import target_entropy_at
-
-    config = TrainConfig(target_entropy_final=-3.0, target_entropy_from=100_000, target_entropy_until=200_000)
-    assert [target_entropy_at(config, s) for s in (100_000, 150_000, 200_000, 300_000)] == \
-        pytest.approx([-1.0, -2.0, -3.0, -3.0])
-    # the end is a step, not a fraction: an extended run keeps it
-    extended = TrainConfig(total_steps=600_000, target_entropy_final=-3.0, target_entropy_from=100_000,
-                           target_entropy_until=200_000)
-    assert target_entropy_at(extended, 150_000) == pytest.approx(-2.0)
-    assert config.label == "latent_env (target entropy -1 to -3 from 100k to 200k)"
-    assert TrainConfig.from_dict(config.to_dict()).target_entropy_until == 200_000
-    for until in (100_000, 300_001, 2.5e5, True):
-        with pytest.raises(ValueError, match=r"target_entropy_until must be an integer in \(target_entropy_from = "
-                                             r"100000, total_steps = 300000\]"):
-            TrainConfig(target_entropy_final=-3.0, target_entropy_from=100_000, target_entropy_until=until)
+    constant = TrainConfig(target_entropy=-2.0, target_entropy_final=None)
+    assert target_entropy_at(constant, 250_000) == -2.0
+    assert TrainConfig.from_dict(constant.to_dict()).target_entropy_final is None  # saved with the run
 
 
 def test_entropy_schedule_reaches_the_temperature_update_and_follows_an_extended_run(tmp_path):
     # a target raised to +5 per dimension from step 100 lies above the policy's entropy, so the temperature must
     # rise where the constant -1 target (below it) lowers it: the schedule reaches SAC's update, not just a field
-    runs = {"constant": TrainConfig(variant="state", total_steps=300, **TINY),
-            "raised": TrainConfig(variant="state", total_steps=300, target_entropy_final=5.0, target_entropy_from=100,
-                                  **TINY)}
+    one = dict(variant="state", held_target_entropy=None, **TINY)  # one temperature, so log_ent_coef is all
+    runs = {"constant": TrainConfig(total_steps=300, target_entropy_final=None, **one),
+            "raised": TrainConfig(total_steps=300, target_entropy_final=5.0, **one)}
     for name, config in runs.items():
         train(tmp_path / name, config, progress=False, threads=1)
     constant, raised = (restore(latest_checkpoint(tmp_path / name)) for name in runs)
     assert constant.target_entropy == -4.0 and raised.target_entropy == pytest.approx(20.0)  # +5 x 4 at step 300
     assert float(raised.log_ent_coef.detach()) > 0.0 > float(constant.log_ent_coef.detach())
-    # extended to 900 steps the ramp spans 100-900: the policy kept at 600 was updated under -1 + 6 x 5/8 = 2.75 per
-    # dimension, not the +5 the checkpoint it resumed from holds, and the run ends at the final target again
-    extended = TrainConfig(variant="state", total_steps=900, target_entropy_final=5.0, target_entropy_from=100, **TINY)
+    # extended to 900 steps the ramp stretches with the run, to 300-900: the policy kept at 600 was updated under
+    # -1 + 6 x 1/2 = 2 per dimension, not the +5 the checkpoint it resumed from holds, and the run ends at +5 again
+    extended = TrainConfig(total_steps=900, target_entropy_final=5.0, **one)
     train(tmp_path / "raised", extended, resume=True, progress=False, threads=1)
-    assert load_policy(tmp_path / "raised", step=600).target_entropy == pytest.approx(2.75 * 4)
+    assert load_policy(tmp_path / "raised", step=600).target_entropy == pytest.approx(2.0 * 4)
     resumed = restore(latest_checkpoint(tmp_path / "raised"))
     assert resumed.num_timesteps == 900 and resumed.target_entropy == pytest.approx(20.0)
 
@@ -439,78 +299,6 @@ def test_e_scale_reaches_actor_and_critics_and_survives_save_and_load(tmp_path, 
                        atol=1e-6)
     assert not np.allclose(model.predict(obs, deterministic=True)[0], plain.predict(obs, deterministic=True)[0],
                            atol=1e-6)
-
-
-def test_e_to_critic_only_hides_the_e_block_from_the_actor_and_not_from_the_critics(tmp_path, grammar_dir):
-    from adaptgrasp.learning.context import CriticOnlyContextPolicy
-
-    out = tmp_path / "run"
-    config = TrainConfig(variant="latent_env", total_steps=300, e_inputs="critic", grammar=str(grammar_dir),
-                         **{**TINY, "demo_episodes": 0})
-    train(out, config, progress=False)
-    model = load_policy(out)
-    assert isinstance(model.policy, CriticOnlyContextPolicy)
-    assert torch.equal(model.actor.features_extractor.scale[-8:], torch.zeros(8))
-    for extractor in (model.critic.features_extractor, model.critic_target.features_extractor):
-        assert torch.equal(extractor.scale[-8:], torch.full((8,), 0.25))
-    # the trained actor ignores e: any e gives the same actions; the critics do not
-    obs = np.random.default_rng(2).normal(size=(8, model.observation_space.shape[0])).astype(np.float32)
-    other_e = obs.copy()
-    other_e[:, -8:] = np.random.default_rng(3).uniform(-1, 1, size=(8, 8))
-    assert np.array_equal(model.predict(obs, deterministic=True)[0], model.predict(other_e, deterministic=True)[0])
-    actions = torch.as_tensor(model.predict(obs, deterministic=True)[0])
-    with torch.no_grad():
-        q = model.critic(torch.as_tensor(obs), actions)[0]
-        q_other = model.critic(torch.as_tensor(other_e), actions)[0]
-    assert not torch.allclose(q, q_other)
-    # a resumed run keeps the asymmetric policy
-    model = restore(latest_checkpoint(out))
-    assert isinstance(model.policy, CriticOnlyContextPolicy)
-
-
-def test_gated_e_starts_closed_for_the_actor_opens_by_training_and_survives_resume(tmp_path, grammar_dir):
-    from adaptgrasp.learning.context import GatedContextPolicy
-    from adaptgrasp.learning.train import build_model, make_vec_env
-
-    config = TrainConfig(variant="latent_env", total_steps=300, e_inputs="gated", z_encoder="latent",
-                         grammar=str(grammar_dir), **{**TINY, "demo_episodes": 0})
-    assert config.label == "latent_env (z_encoder latent, e gated into actor)"
-    env = make_vec_env(config, 0, n_envs=1, subprocess=False)
-    fresh = build_model(config, env)
-    env.close()
-    obs = np.random.default_rng(2).normal(size=(8, fresh.observation_space.shape[0])).astype(np.float32)
-    other_e = obs.copy()
-    other_e[:, -8:] = np.random.default_rng(3).uniform(-1, 1, size=(8, 8))
-    # at the start the actor ignores e (gate 0), the critics do not, and the gate is one of the actor's parameters
-    gate = fresh.actor.features_extractor.gate
-    assert gate.item() == 0.0
-    assert any(p is gate for group in fresh.actor.optimizer.param_groups for p in group["params"])
-    assert np.array_equal(fresh.predict(obs, deterministic=True)[0], fresh.predict(other_e, deterministic=True)[0])
-    actions = torch.as_tensor(fresh.predict(obs, deterministic=True)[0])
-    with torch.no_grad():
-        assert not torch.allclose(fresh.critic(torch.as_tensor(obs), actions)[0],
-                                  fresh.critic(torch.as_tensor(other_e), actions)[0])
-    # the actor loss opens it: after training the actor reads e
-    out = tmp_path / "run"
-    train(out, config, progress=False)
-    model = load_policy(out)
-    assert isinstance(model.policy, GatedContextPolicy)
-    assert model.actor.features_extractor.gate.item() != 0.0
-    assert not np.array_equal(model.predict(obs, deterministic=True)[0], model.predict(other_e, deterministic=True)[0])
-    resumed = restore(latest_checkpoint(out))
-    assert isinstance(resumed.policy, GatedContextPolicy)
-    assert resumed.actor.features_extractor.gate.item() == model.actor.features_extractor.gate.item()
-
-
-def test_critic_only_context_policy_refuses_a_shared_extractor():
-    from stable_baselines3.common.utils import ConstantSchedule
-
-    from adaptgrasp.learning.context import CriticOnlyContextPolicy, ScaledContext
-
-    box = spaces.Box(-1, 1, (12,), np.float32)
-    with pytest.raises(ValueError, match="share_features_extractor=False"):
-        CriticOnlyContextPolicy(box, spaces.Box(-1, 1, (4,), np.float32), ConstantSchedule(3e-4),
-                                features_extractor_class=ScaledContext, share_features_extractor=True)
 
 
 def test_visual_update_trains_one_shared_cnn_through_the_critic_loss(tmp_path):
@@ -598,12 +386,8 @@ def test_snapshot_cnn_convolves_nhwc_images_to_the_same_features_and_gradients()
 def test_visual_image_shift_is_saved_with_the_run_and_used_for_both_cnns(tmp_path, monkeypatch):
     from stable_baselines3.common.logger import configure
 
-    with pytest.raises(ValueError, match="image_shift 2 is for the visual variant only"):
-        TrainConfig(variant="latent", image_shift=2)
-    with pytest.raises(ValueError, match=r"image_shift must lie in \[0, 16\]"):
-        TrainConfig(variant="visual", image_shift=17)
-    config = TrainConfig(variant="visual", total_steps=200, image_shift=2, **{**TINY, "learning_starts": 50})
-    assert config.label == "visual (image shift 2)" and TrainConfig(variant="visual").label == "visual"
+    config = TrainConfig(variant="visual", total_steps=200, visual=VisualOptions(image_shift=2, snapshot_group=1),
+                         **{**TINY, "learning_starts": 50})
     out = tmp_path / "run"
     train(out, config, progress=False)
     model = restore(latest_checkpoint(out))
@@ -632,18 +416,11 @@ def test_visual_image_shift_is_saved_with_the_run_and_used_for_both_cnns(tmp_pat
 def test_visual_snapshot_group_runs_each_cnn_on_one_snapshot_per_episode(tmp_path, monkeypatch):
     from stable_baselines3.common.logger import configure
 
-    with pytest.raises(ValueError, match="snapshot_group 4 is for the visual variant only"):
-        TrainConfig(variant="latent", snapshot_group=4)
-    with pytest.raises(ValueError, match=r"snapshot_group must lie in \[1, 64\] and divide train.batch_size = 32"):
-        TrainConfig(variant="visual", snapshot_group=5, **TINY)
-    config = TrainConfig(variant="visual", total_steps=200, snapshot_group=4, held_target_entropy=-3,
-                         **{**TINY, "learning_starts": 50})
-    assert config.label == "visual (4 transitions per snapshot in a batch, held target entropy -3)"
+    config = TrainConfig(variant="visual", total_steps=200, **{**TINY, "learning_starts": 50})  # 4 by default
     out = tmp_path / "run"
     train(out, config, progress=False)
     model = restore(latest_checkpoint(out))
     assert model.snapshot_group == 4 and load_policy(out).snapshot_group == 4
-    assert TrainConfig.from_dict({"variant": "visual"}).snapshot_group == 1  # runs saved before the option
 
     shapes = []
     for extractor in (model.critic.features_extractor, model.critic_target.features_extractor):
@@ -770,7 +547,7 @@ def test_oracle_episodes_seed_the_replay_buffer(tmp_path):
     config = TrainConfig(variant="state", total_steps=100, **TINY)
     train(tmp_path / "run", config, progress=False)
     buffer = restore(latest_checkpoint(tmp_path / "run")).replay_buffer
-    demo = scripted_transitions(make_variant_env("state", config.task.task_config()), 3, DEMO_SEED)
+    demo = scripted_transitions(make_variant_env("state", config.task_config()), 3, DEMO_SEED)
     columns = _columns(demo, config.n_envs)  # the layout itself is tested in test_demos
     rows = len(columns[0])
     assert sum(len(e) for e in columns) >= len(demo) and buffer.pos == rows + 100 // config.n_envs  # oracle rows first
@@ -782,20 +559,22 @@ def test_oracle_episodes_seed_the_replay_buffer(tmp_path):
 def test_sac_learns_the_easy_state_task(tmp_path):
     """The learning check that fits CI: nominal physics, one box, one gripper, object right under the gripper.
     After 6k steps SAC's deterministic policy must earn at least 3x the return of a random policy on the same
-    evaluation seeds (it learns to reach and close; lifting to success takes longer: see the learning issue's notes).
-    Plain SAC, no oracle episodes (with the default 200 of them a 12k-step budget measured a return of 12.7, short of
-    the bar: they pay off on the randomized task, over longer runs), and a learning rate of 1e-3 to halve the budget:
-    at 6k steps it measured returns of 54.8 / 39.4 / 35.6 on seeds 0 / 1 / 2 against a bar of 16.0 (chance 5.3),
-    with the state vector's lengths in decimetres (37.1 / 33.8 / 27.5 while they were in metres, where 3e-4 measured
-    22.0 on seed 0, and 38.7 at 12k in 2.3x the time)."""
+    evaluation seeds (it learns to reach and close; lifting to success takes longer). Plain SAC on the shaping
+    terms alone: no oracle episodes, a constant learning rate of 1e-3, one entropy target, and no grasp-precision
+    term or penalties, whose charges (a random policy's bumps cost it 15 per episode) would make the bar lower
+    than chance. Measured at 6k steps: returns of 34.2 on seed 0 against a random policy's 5.3 (an idle one: 4.5).
+    The recommended configuration's schedules and penalties are tuned for 300k steps of the randomized task."""
     from adaptgrasp.learning.train import evaluate
     from adaptgrasp.learning.variants import make_variant_env
 
     task = TaskOptions(randomize_physics=False, object_ids=("box/0",), gripper_ids=(0,), object_region=0.0,
                        tcp_start_xy=0.0)
     config = TrainConfig(variant="state", total_steps=6_000, n_envs=4, gradient_steps=2, learning_starts=1_000,
-                         learning_rate=1e-3, net_arch=(128, 128), eval_every=6_000, eval_episodes=20,
-                         checkpoint_every=6_000, demo_episodes=0, task=task)
+                         learning_rate=1e-3, learning_rate_final=None, target_entropy_final=None,
+                         held_target_entropy=None,
+                         reward={"grasp_precision": 0.0, "touch": 0.0, "closing_descent": 0.0, "lift_speed": 0.0},
+                         net_arch=(128, 128), eval_every=6_000, eval_episodes=20, checkpoint_every=6_000,
+                         demo_episodes=0, task=task)
 
     class Random:
         def __init__(self, space):
@@ -805,10 +584,10 @@ def test_sac_learns_the_easy_state_task(tmp_path):
         def predict(self, obs, deterministic=True):
             return self.space.sample(), None
 
-    chance = evaluate(Random(make_variant_env("state", task.task_config()).action_space), config, 20)
+    chance = evaluate(Random(make_variant_env("state", config.task_config()).action_space), config, 20)
     summary = train(tmp_path / "run", config, progress=False)
-    assert chance["success_once"] == 0.0
-    assert summary["final_eval"]["mean_reward"] >= 3 * chance["mean_reward"], (summary, chance)
+    assert chance["success_rate"] == 0.0
+    assert summary["final_eval"]["mean_return"] >= 3 * chance["mean_return"], (summary, chance)
 
 
 def _recording_vec_env(events, num_envs=4):
@@ -845,62 +624,3 @@ def _recording_vec_env(events, num_envs=4):
     return Recording(num_envs, spaces.Box(-1, 1, (1,), np.float32), spaces.Box(-1, 1, (4,), np.float32))
 
 
-def test_overlapped_updates_run_between_sending_a_steps_actions_and_reading_its_results():
-    from adaptgrasp.learning.train import UpdatesWhileStepping
-
-    events = []
-
-    class Model:  # what the wrapper reads of SB3's SAC
-        num_timesteps, learning_starts, _total_timesteps, batch_size, gradient_steps = 0, 8, 100, 32, 3
-
-        def _update_current_progress_remaining(self, step, total):
-            events.append(f"progress at {step}")
-
-        def train(self, gradient_steps, batch_size):
-            events.append(f"{gradient_steps} updates of {batch_size} after {self.num_timesteps} steps")
-
-    model = Model()
-    env = UpdatesWhileStepping(_recording_vec_env(events), gradient_steps=3,
-                               before_updates=lambda step: events.append(f"targets for {step}"))
-    env.attach(model)
-    assert model.gradient_steps == 0  # SB3's own loop does not update a second time
-    for _ in range(3):  # SB3 counts the step after reading its results
-        env.step(np.zeros((4, 4), np.float32))
-        model.num_timesteps += 4
-    # steps 0 -> 4 and 4 -> 8 end at or before learning_starts = 8, as SB3's "num_timesteps > learning_starts"
-    assert events == ["send actions", "read results", "send actions", "read results",
-                      "send actions", "progress at 12", "targets for 12", "3 updates of 32 after 8 steps",
-                      "read results"]
-    env.detach()
-    assert model.gradient_steps == 3
-
-
-def test_overlapped_updates_name_their_arm_update_as_often_and_resume(tmp_path):
-    sequential = TrainConfig(variant="state", total_steps=400, **TINY)
-    # an entropy target raised to +5 per dimension from step 100 must reach the overlapped updates (temperature up)
-    schedule = dict(target_entropy_final=5.0, target_entropy_from=100)
-    overlapped = TrainConfig(variant="state", total_steps=400, overlap_updates=True, **schedule, **TINY)
-    assert TrainConfig(variant="state", overlap_updates=True).label == "state (overlapped updates)"
-    assert sequential.label == "state"
-    assert TrainConfig.from_dict({"variant": "state"}).overlap_updates is False  # runs saved before: SB3's order
-    with pytest.raises(ValueError, match="train.overlap_updates must be true or false, got 'yes'"):
-        TrainConfig(overlap_updates="yes")
-    for name, config in (("sequential", sequential), ("a", overlapped), ("b", overlapped)):
-        train(tmp_path / name, config, progress=False, threads=1)
-    models = {name: restore(latest_checkpoint(tmp_path / name)) for name in ("sequential", "a")}
-    assert models["a"].num_timesteps == models["sequential"].num_timesteps == 400
-    assert models["a"]._n_updates == models["sequential"]._n_updates == (400 - 100) // 2  # 1 update per 2-env step
-    assert models["a"].gradient_steps == 1  # saved as configured, not the 0 it runs with
-    assert models["a"].target_entropy == pytest.approx(20.0)  # +5 x 4 at step 400
-    assert float(models["a"].log_ent_coef.detach()) > 0.0 > float(models["sequential"].log_ent_coef.detach())
-    # the worker runs beside the updates, yet a seed still trains the same run twice
-    assert _rows(tmp_path / "a" / "episodes.csv") == _rows(tmp_path / "b" / "episodes.csv")
-    a, b = (restore(latest_checkpoint(tmp_path / name)).policy.state_dict() for name in ("a", "b"))
-    assert all(torch.equal(a[k], b[k]) for k in a)
-    # and differs from SB3's order only through the updates (the episodes before the first are the same)
-    first = [r for r in _rows(tmp_path / "sequential" / "episodes.csv") if int(r["step"]) <= 100]
-    assert first and _rows(tmp_path / "a" / "episodes.csv")[:len(first)] == first
-    train(tmp_path / "a", TrainConfig(variant="state", total_steps=600, overlap_updates=True, **schedule, **TINY),
-          resume=True, progress=False, threads=1)
-    resumed = restore(latest_checkpoint(tmp_path / "a"))
-    assert resumed.num_timesteps == 600 and resumed._n_updates == (600 - 100) // 2

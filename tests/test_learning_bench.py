@@ -2,36 +2,7 @@
 
 import json
 
-import pytest
 
-from adaptgrasp.learning.bench import sac_updates
-
-
-def test_sac_update_benchmark_measures_each_setting():
-    result = sac_updates(repeats=1, updates=2)
-    assert set(result["ms_per_update"]) == {"adam_threads2", "fused_adam_threads2", "fused_adam_threads1"}
-    assert all(ms > 0 for ms in result["ms_per_update"].values())
-    assert result["obs_dim"] == 45 and result["batch_size"] == 256
-    shifted = {"snapshot_sac_one_cnn_image_shift4", "snapshot_sac_one_cnn_image_shift4_contiguous",
-               "snapshot_sac_one_cnn_image_shift4_group4"}
-    assert set(result["visual"]["ms_per_update"]) == {"sb3_sac_separate_cnns", "snapshot_sac_one_cnn"} | shifted
-    assert set(result["visual"]["ms_per_update_threads1"]) == shifted
-    assert all(ms > 0 for key in ("ms_per_update", "ms_per_update_threads1")
-               for ms in result["visual"][key].values())
-    # training's heap settings serve each update from memory the process already holds; glibc's defaults fault
-    # fresh pages in every update (tens of thousands for the 16 MB snapshot batches)
-    default = result["visual_glibc_default_heap"]
-    assert default["heap"] == "glibc default"
-    assert set(default["ms_per_update"]) == set(result["visual"]["ms_per_update"])
-    # summed over the settings: one setting's glibc-default run can fault nothing in a 2-update sample (seen on CI)
-    faults, default_faults = result["visual"]["page_faults_per_update"], default["page_faults_per_update"]
-    assert sum(faults.values()) < sum(default_faults.values()) / 4
-    # each setting that moves whole 16 MB snapshot batches; the grouped arm's batches are a quarter of that, which
-    # glibc's defaults mostly serve from the heap too (34 faults per update against 19,000 ungrouped, measured)
-    for name in faults.keys() - {"snapshot_sac_one_cnn_image_shift4_group4"}:
-        assert faults[name] <= default_faults[name] / 4, name
-    with pytest.raises(ValueError, match="repeats"):
-        sac_updates(repeats=0)
 
 
 def test_bench_sac_command_writes_its_json(tmp_path, capsys, monkeypatch):

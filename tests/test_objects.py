@@ -345,13 +345,13 @@ def test_generate_without_meshes_and_other_families(tmp_path) -> None:
     )
     ids = ["hex_prism/100", "superquadric/100", "hex_prism/101", "superquadric/101", "hex_prism/102"]
     assert [e["id"] for e in manifest["targets"]] == ids
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["manifest.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["header.json", "manifest.json"]
     for loaded, entry in zip(load_target_set(tmp_path), manifest["targets"], strict=True):
         assert_same_target(loaded, target_from_id(entry["id"]))
 
 
 def test_generate_resumes_from_finished_shards(tmp_path, monkeypatch) -> None:
-    monkeypatch.setattr(objects, "_SHARD_SIZE", 4)
+    monkeypatch.setattr(objects.sets, "_SHARD_SIZE", 4)
     manifest = generate_target_set(tmp_path, 10, progress=False)
     shards = sorted((tmp_path / "meshes").iterdir())
     assert [p.name for p in shards] == ["shard_00000.npz", "shard_00001.npz", "shard_00002.npz"]

@@ -57,24 +57,23 @@ def test_summary_table_numbers(tmp_path):
 def test_runs_with_other_input_options_are_their_own_arm(tmp_path):
     default = [_run(tmp_path, f"default{s}", "latent_env", s, [1] * 200) for s in (0, 1)]
     unscaled = _run(tmp_path, "unscaled", "latent_env", 0, [0] * 200, e_scale=1.0)
-    ablation = _run(tmp_path, "ablation", "latent_env", 0, [1, 0] * 100, z_encoder="latent")
+    ablation = _run(tmp_path, "ablation", "latent_env", 0, [1, 0] * 100, gamma=0.95)
     latent = _run(tmp_path, "latent", "latent", 0, [1] * 200)
     result = report([latent, *default, ablation, unscaled], tmp_path / "report", window=100, log_every=1000)
     # latent_env's arms first (its defaults, then the options' text), then latent
-    assert list(result["variants"]) == ["latent_env", "latent_env (e_scale 1)", "latent_env (z_encoder latent)",
-                                        "latent"]
+    assert list(result["variants"]) == ["latent_env", "latent_env (e_scale=1)", "latent_env (gamma=0.95)", "latent"]
     assert result["variants"]["latent_env"]["seeds"] == 2 and result["variants"]["latent_env"]["S_max"]["mean"] == 1
-    assert result["variants"]["latent_env (e_scale 1)"]["S_max"]["mean"] == 0.0  # never averaged with the others
-    assert "| Latent+Env (e_scale 1) | 1 |" in (tmp_path / "report" / "summary.md").read_text()
+    assert result["variants"]["latent_env (e_scale=1)"]["S_max"]["mean"] == 0.0  # never averaged with the others
+    assert "| Latent+Env (e_scale=1) | 1 |" in (tmp_path / "report" / "summary.md").read_text()
 
 
-def test_a_latent_env_run_saved_before_e_scale_existed_reads_as_unscaled(tmp_path):
+def test_a_run_saved_with_settings_this_version_lacks_is_refused_naming_them(tmp_path):
     run = _run(tmp_path, "old", "latent_env", 0, [1] * 200)
     saved = json.loads((run / "config.json").read_text())
-    del saved["e_scale"]
+    saved["p_transform"] = "linear"  # an option removed by the consolidation
     (run / "config.json").write_text(json.dumps(saved))
-    (row,) = report([run], tmp_path / "report", window=100, log_every=1000)["runs"]
-    assert row["variant"] == "latent_env (e_scale 1)"
+    with pytest.raises(ValueError, match=r"cannot read \(unknown training setting\(s\) \['p_transform'\]"):
+        report([run], tmp_path / "report", window=100, log_every=1000)
 
 
 def test_report_refuses_folders_that_are_not_runs(tmp_path):

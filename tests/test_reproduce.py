@@ -6,7 +6,8 @@ from pathlib import Path
 import pytest
 
 from adaptgrasp.cli import main
-from adaptgrasp.reproduce import Preset, plan
+from adaptgrasp.learning.config import TrainConfig
+from adaptgrasp.reproduce import plan
 
 
 def test_plan_validates_its_inputs(tmp_path):
@@ -18,27 +19,12 @@ def test_plan_validates_its_inputs(tmp_path):
     assert {(c.variant, c.seed) for _, c in runs} == {(v, s) for v in ("latent_env", "latent") for s in (0, 1, 2)}
     assert {c.variant for _, c in plan("default", tmp_path, variants=("visual",))["runs"]} == {"visual"}
     assert plan("paper", tmp_path)["runs"][0][1].total_steps == 10_000_000
-    targets = [c for _, c in plan("targets", tmp_path)["runs"]]
-    assert [(c.variant, c.seed, c.total_steps) for c in targets] == [("latent_env", s, 300_000) for s in (0, 1, 2)]
-    assert {c.label for c in targets} == {"latent_env (grip target entropy -3, lr to 3e-05 from 100k, grasp "
-                                          "precision reward 2, touch penalty 0.5, closing descent penalty 1, grip "
-                                          "force x1.25)"}
-    x1 = [c for _, c in plan("targets-x1", tmp_path)["runs"]]
-    assert [(c.variant, c.seed, c.total_steps) for c in x1] == [("latent_env", s, 300_000) for s in (0, 1, 2)]
-    assert {c.label for c in x1} == {"latent_env (p_t symlog, target entropy -1 to -3 from 100k, held target entropy "
-                                     "-3, lr to 3e-05 from 100k, grasp precision reward 2, touch penalty 1.5, "
-                                     "closing descent penalty 3, lift speed penalty 3 above 0.3)"}
-    # the other variants take the arm's settings as they are (the issue asks for identical settings); visual adds
-    # its encoder's own augmentation and its episode-grouped batches, which only a snapshot learner has
-    others = plan("targets-x1", tmp_path, variants=("latent", "visual"))["runs"]
-    assert [(c.variant, c.held_target_entropy, c.p_transform, c.task, c.image_shift, c.snapshot_group)
-            for _, c in others] == [(v, -3.0, "symlog", x1[0].task, *((4, 4) if v == "visual" else (0, 1)))
-                                    for v in ("latent", "visual") for _ in (0, 1, 2)]
-    options = x1[0].label.split(" ", 1)[1]
-    shifted = options.replace("symlog,", "symlog, image shift 4, 4 transitions per snapshot in a batch,")
-    assert {c.label for _, c in others} == {f"latent {options}", f"visual {shifted}"}
-    assert all(c.image_shift == 0 and c.snapshot_group == 1
-               for _, c in plan("default", tmp_path, variants=("visual",))["runs"])
+    # the main job trains the recommended configuration: train's defaults, nothing on top
+    assert all(c == TrainConfig(variant=c.variant, seed=c.seed, total_steps=300_000, grammar=str(tmp_path / "grammar"))
+               for _, c in runs)
+    assert {c.label for _, c in runs} == {"latent_env", "latent"}
+    with pytest.raises(ValueError, match="preset must be one of"):
+        plan("targets-x1", tmp_path)  # folded into the defaults
 
 
 def test_reproduce_smoke_end_to_end(tmp_path, capsys):
@@ -48,7 +34,9 @@ def test_reproduce_smoke_end_to_end(tmp_path, capsys):
     for name in ("summary.md", "summary.csv", "summary.json", "learning_curves.png", "learning_curves.pdf"):
         assert (report / name).stat().st_size > 0, name
     summary = json.loads((report / "summary.json").read_text())
-    assert set(summary["variants"]) == {"latent_env", "latent", "visual", "state"}
+    # one arm per variant, each labelled with the smoke preset's small settings (never averaged with default runs)
+    assert sorted(label.split(" ")[0] for label in summary["variants"]) == ["latent", "latent_env", "state", "visual"]
+    assert all("net_arch=[64, 64]" in label for label in summary["variants"])
     assert all(r["steps"] == 1200 for r in summary["runs"])
     assert summary["log_every_steps"] == 100  # the smoke preset's short runs still draw curves, not single points
     assert "Latent+Env" in capsys.readouterr().out
@@ -59,7 +47,6 @@ def test_reproduce_smoke_end_to_end(tmp_path, capsys):
 
 
 def test_parallel_training_reports_a_failed_run_with_its_log(tmp_path):
-    from adaptgrasp.learning.config import TrainConfig
     from adaptgrasp.reproduce import _train_parallel, reproduce
 
     with pytest.raises(ValueError, match="parallel must lie in"):
@@ -71,7 +58,6 @@ def test_parallel_training_reports_a_failed_run_with_its_log(tmp_path):
 
 
 def test_visual_runs_are_launched_first():
-    from adaptgrasp.learning.config import TrainConfig
     from adaptgrasp.reproduce import launch_order
 
     jobs = [(Path(f"{v}_{s}"), TrainConfig(variant=v, seed=s))
@@ -87,21 +73,17 @@ def test_a_run_saved_under_other_settings_is_refused_before_any_work(tmp_path):
 
     from adaptgrasp.reproduce import _check_saved_runs, reproduce
 
-    out = tmp_path / "x1"
-    run, config = plan("targets-x1", out)["runs"][0]
-    older = dataclasses.replace(config, task=dataclasses.replace(config.task, lift_speed_penalty=0.0))
-    assert older.differences(config) == ["task.lift_speed_penalty"]
+    out = tmp_path / "main"
+    run, config = plan("default", out)["runs"][0]
+    older = dataclasses.replace(config, reward={**config.reward, "lift_speed": 0.0})
+    assert older.differences(config) == ["reward.lift_speed"]
     assert config.differences(dataclasses.replace(config, total_steps=400_000)) == []  # extending a run is fine
     run.mkdir(parents=True)
     (run / "config.json").write_text(json.dumps(older.to_dict()))
-    with pytest.raises(ValueError, match=r"latent_env_seed0 holds a run .*task\.lift_speed_penalty"):
-        reproduce("targets-x1", out)
+    with pytest.raises(ValueError, match=r"latent_env_seed0 holds a run .*reward\.lift_speed"):
+        reproduce("default", out)
     assert not (out / "grammar").exists()  # refused before the grammar fit started
     (run / "config.json").write_text(json.dumps(config.to_dict()))  # the preset's own settings pass the check
-    _check_saved_runs(plan("targets-x1", out)["runs"], "targets-x1")
+    _check_saved_runs(plan("default", out)["runs"], "default")
 
 
-def test_preset_refuses_overrides_for_an_unknown_variant():
-    with pytest.raises(ValueError, match="variant_train.*visaul"):
-        Preset(variants=("visual",), seeds=(0,), steps={"visual": 10}, train={}, grammar=None, description="",
-               variant_train={"visaul": {"image_shift": 4}})

@@ -58,16 +58,14 @@ def test_paired_difference_and_seeded_success():
         paired_difference(a, [{"records": [_record(0, 999, True, None)]}])
 
 
-def _write_eval(folder, variant, seed, records, cells, old=False, stored_label=None, train_config=None):
-    """An eval folder of the variant's default arm, as `adaptgrasp eval` writes it now (label and training config);
-    old: written before labels existed (neither); stored_label: written before the config was stored (label only);
-    train_config: the stored config (default: the variant's default config of today)."""
+def _write_eval(folder, variant, seed, records, cells, train_config=None):
+    """An eval folder, as `adaptgrasp eval` writes it (label and training config); train_config: the stored config
+    (default: the variant's default config)."""
     from adaptgrasp.learning.config import TrainConfig
 
     folder.mkdir(parents=True)
     spec = {"episodes": 10, "seed": 0, "sweep": ["mu_obj=0.2,1.0"]}
-    labelled = {} if old else {"label": stored_label} if stored_label else \
-        {"label": variant, "train_config": train_config or TrainConfig(variant=variant).to_dict()}
+    labelled = {"label": variant, "train_config": train_config or TrainConfig(variant=variant).to_dict()}
     (folder / "summary.json").write_text(json.dumps({"variant": variant, "seed": seed, "spec": spec, **labelled,
                                                      "cells": [{"physics": c} for c in cells]}))
     (folder / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
@@ -104,31 +102,28 @@ def test_evaluations_group_by_label_so_an_option_is_its_own_arm(tmp_path):
 
     cells = [{"mu_obj": 0.2}, {"mu_obj": 1.0}]
     folders = []
-    # "old": written before labels (and e_scale) existed, so its run had e unscaled and no set-point error;
-    # "labelled_off" / "labelled_on": labels stored while setpoint_error defaulted to off; "stored_12_14": a config
-    # stored before fill_discount existed (gamma 0.8, the undiscounted fill): all three predate today's default
-    stored = {"labelled_off": "latent_env", "labelled_on": "latent_env (setpoint_error)"}
-    config_12_14 = TrainConfig(variant="latent_env", gamma=0.8).to_dict()
-    del config_12_14["task"]["fill_discount"]
-    for name, succeeds in (("old", False), ("default", True), ("latent", True), ("labelled_off", False),
-                           ("labelled_on", True), ("stored_12_14", True)):
+    configs = {"default": TrainConfig(), "latent": TrainConfig(variant="latent"), "unscaled": TrainConfig(e_scale=1.0),
+               "unscaled_2": TrainConfig(e_scale=1.0, seed=2)}
+    for name, config in configs.items():
+        succeeds = name != "unscaled"
         records = [_record(c, i, succeeds, None if succeeds else "slip", mu_obj=cells[c]["mu_obj"])
                    for c in range(2) for i in range(10)]
-        variant = "latent" if name == "latent" else "latent_env"
-        _write_eval(tmp_path / name, variant, int(name == "labelled_on"), records, cells, old=name == "old",
-                    stored_label=stored.get(name), train_config=config_12_14 if name == "stored_12_14" else None)
+        _write_eval(tmp_path / name, config.variant, config.seed, records, cells, train_config=config.to_dict())
         folders.append(tmp_path / name)
     (section,) = robustness(folders, tmp_path / "out")["sections"]
-    before = "gamma 0.8, undiscounted fill"
-    old_arm, before_arm = f"latent_env (e_scale 1, no setpoint_error, {before})", f"latent_env ({before})"
-    off_arm = f"latent_env (no setpoint_error, {before})"
-    assert list(section["variants"]) == ["latent_env", old_arm, before_arm, off_arm, "latent"]
-    assert section["variants"][old_arm][0]["mean"] == section["variants"][off_arm][0]["mean"] == 0.0
-    assert section["variants"][before_arm][0]["mean"] == 1.0  # "labelled_on" and "stored_12_14", two seeds
-    assert section["variants"][before_arm][0]["seeds"] == 2 and section["variants"]["latent_env"][0]["seeds"] == 1
+    assert list(section["variants"]) == ["latent_env", "latent_env (e_scale=1)", "latent"]
+    assert section["variants"]["latent_env (e_scale=1)"][0]["mean"] == 0.5 and \
+        section["variants"]["latent_env (e_scale=1)"][0]["seeds"] == 2  # two seeds of one arm
     pairs = {(p["a"], p["b"]): p["difference"] for p in section["paired"]}
-    assert pairs[("latent_env", old_arm)] == pytest.approx(1.0)
+    assert pairs[("latent_env", "latent_env (e_scale=1)")] == pytest.approx(0.5)
     assert pairs[("latent_env", "latent")] == pytest.approx(0.0)
+    (tmp_path / "bare").mkdir()  # an evaluation that stored no training config cannot be placed in an arm
+    summary = json.loads((tmp_path / "default" / "summary.json").read_text())
+    del summary["train_config"]
+    (tmp_path / "bare" / "summary.json").write_text(json.dumps(summary))
+    (tmp_path / "bare" / "episodes.jsonl").write_text((tmp_path / "default" / "episodes.jsonl").read_text())
+    with pytest.raises(ValueError, match="stores no training config"):
+        robustness([tmp_path / "bare"], tmp_path / "out2")
 
 
 def test_arm_label_comes_from_the_run_config_when_the_run_is_present(tmp_path):
@@ -144,7 +139,7 @@ def test_arm_label_comes_from_the_run_config_when_the_run_is_present(tmp_path):
         summary = json.loads((tmp_path / name / "summary.json").read_text())
         (tmp_path / name / "summary.json").write_text(json.dumps({**summary, "run": str(run_path)}))
     (section,) = robustness([tmp_path / "present", tmp_path / "gone"], tmp_path / "out")["sections"]
-    assert set(section["variants"]) == {"latent_env (e_scale 1)", "latent_env"}
+    assert set(section["variants"]) == {"latent_env (e_scale=1)", "latent_env"}
 
 
 def test_one_run_evaluated_at_two_pinned_steps_is_two_arms(tmp_path):

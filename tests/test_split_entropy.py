@@ -1,4 +1,4 @@
-"""Entropy targets split by dimension and by phase (TrainConfig.grip_target_entropy, held_target_entropy;
+"""The project's SAC update and its entropy target split by phase (TrainConfig.held_target_entropy;
 `learning.split_entropy`)."""
 
 import gymnasium as gym
@@ -11,7 +11,8 @@ from stable_baselines3.common.buffers import ReplayBuffer
 
 from adaptgrasp.learning.config import TaskOptions, TrainConfig
 from adaptgrasp.learning.split_entropy import HeldReplayBuffer, SplitEntropySAC, per_dimension_log_prob
-from adaptgrasp.learning.train import build_model, latest_checkpoint, load_policy, restore, train
+from adaptgrasp.learning.runs import latest_checkpoint, load_policy
+from adaptgrasp.learning.train import build_model, restore, train
 
 EASY = TaskOptions(randomize_physics=False, object_ids=("box/0",), gripper_ids=(0,))
 TINY = dict(n_envs=2, gradient_steps=1, learning_starts=100, batch_size=32, buffer_size=2_000, net_arch=(32, 32),
@@ -57,12 +58,38 @@ class _HeldQuiet(_HeldNoise):
         return obs, -float(np.sum(np.square(action))), terminated, truncated, info
 
 
-def _model(grip_target_entropy: float | None = None, held_target_entropy: float | None = None, seed: int = 0,
-           env: gym.Env | None = None, target_entropy: float = -3.0) -> SplitEntropySAC:
-    return SplitEntropySAC("MlpPolicy", env or _Noise(), grip_target_entropy=grip_target_entropy,
-                           held_target_entropy=held_target_entropy, target_entropy=target_entropy, learning_starts=64,
-                           batch_size=64, policy_kwargs={"net_arch": [32, 32]}, seed=seed, device="cpu",
-                           learning_rate=3e-3)
+def _model(held_target_entropy: float | None = None, seed: int = 0, env: gym.Env | None = None,
+           target_entropy: float = -3.0, learner=SplitEntropySAC, **options) -> SplitEntropySAC:
+    if held_target_entropy is not None:
+        options["held_target_entropy"] = held_target_entropy
+    return learner("MlpPolicy", env or _Noise(), target_entropy=target_entropy, learning_starts=64, batch_size=64,
+                   policy_kwargs={"net_arch": [32, 32]}, seed=seed, device="cpu", learning_rate=3e-3, **options)
+
+
+def test_with_one_temperature_the_update_is_sb3s_sac():
+    """The project's update (which the visual variant's shares) computes SB3's SAC losses: from the same weights
+    and replay buffer, the same draws give the same updates (up to the float rounding of summing the
+    log-probability per dimension first)."""
+    from stable_baselines3.common.logger import configure
+
+    import copy
+
+    ours, sb3 = _model(), _model(learner=SAC)
+    ours.learn(64)  # a buffer filled before any update
+    sb3.replay_buffer = copy.deepcopy(ours.replay_buffer)  # the same transitions in both
+    for model in (ours, sb3):
+        model.set_logger(configure(None, []))
+    assert type(ours.replay_buffer) is ReplayBuffer and not hasattr(ours, "log_held_ent_coef")
+    for a, b in zip(ours.policy.state_dict().values(), sb3.policy.state_dict().values()):
+        assert torch.equal(a, b)  # the same seed: the same initial weights
+    for model in (ours, sb3):
+        np.random.seed(5)
+        torch.manual_seed(5)
+        model.train(gradient_steps=20, batch_size=64)
+    for a, b in zip(ours.policy.state_dict().values(), sb3.policy.state_dict().values()):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(ours.log_ent_coef, sb3.log_ent_coef, rtol=1e-4, atol=1e-6)
+    assert float(ours.log_ent_coef.detach()) != 0.0  # it moved: the comparison is of 20 real updates
 
 
 def test_per_dimension_log_probs_sum_to_sb3s_for_the_same_draw():
@@ -75,84 +102,6 @@ def test_per_dimension_log_probs_sum_to_sb3s_for_the_same_draw():
     assert per_dim.shape == (16, 4)
     torch.testing.assert_close(actions, sb3_actions)
     torch.testing.assert_close(per_dim.sum(dim=1), sb3_log_prob)
-
-
-def test_each_temperature_follows_its_own_target():
-    """A grip target far above the grip's entropy raises its temperature while the motion's falls: the two are tuned
-    apart. Against a grip target far below it, the grip's std ends smaller."""
-    high, low = _model(grip_target_entropy=5.0), _model(grip_target_entropy=-8.0)
-    assert not hasattr(high, "log_held_ent_coef") and type(high.replay_buffer) is ReplayBuffer
-    for model in (high, low):
-        model.learn(300)
-    ent = lambda m: float(m.log_ent_coef.detach().exp())  # noqa: E731
-    grip = lambda m: float(m.log_grip_ent_coef.detach().exp())  # noqa: E731
-    assert grip(high) > 1.0 > ent(high)
-    assert grip(low) < 1.0
-    obs = torch.as_tensor(np.stack([high.observation_space.sample() for _ in range(64)]))
-    grip_std = lambda m: float(m.actor.get_action_dist_params(obs)[1][:, -1].detach().exp().mean())  # noqa: E731
-    assert grip_std(low) < grip_std(high)
-
-
-def test_grip_temperature_and_target_survive_save_and_load(tmp_path):
-    model = _model(grip_target_entropy=-2.5)
-    model.learn(300)
-    model.save(tmp_path / "model.zip")
-    loaded = SplitEntropySAC.load(tmp_path / "model.zip", env=_Noise(), device="cpu")
-    assert loaded.grip_target_entropy == -2.5 and loaded.target_entropy == -3.0
-    torch.testing.assert_close(loaded.log_grip_ent_coef, model.log_grip_ent_coef)
-    torch.testing.assert_close(loaded.log_ent_coef, model.log_ent_coef)
-    # the one optimizer steps the loaded tensors (the ones the update reads), with its saved moments
-    assert loaded.ent_coef_optimizer.param_groups[0]["params"][1] is loaded.log_grip_ent_coef
-    saved_step = model.ent_coef_optimizer.state_dict()["state"][1]["step"]
-    assert loaded.ent_coef_optimizer.state_dict()["state"][1]["step"] == saved_step > 0
-
-
-def test_training_run_uses_it_resumes_with_it_and_labels_it(tmp_path):
-    out = tmp_path / "run"
-    nstep = dict(n_steps=3)  # the update's n-step discounts too
-    config = TrainConfig(variant="state", total_steps=300, grip_target_entropy=-3.0, **nstep, **TINY)
-    assert config.label == "state (grip target entropy -3, 3-step returns)"
-    train(out, config, progress=False)
-    model = restore(latest_checkpoint(out))
-    assert isinstance(model, SplitEntropySAC)
-    assert (model.grip_target_entropy, model.target_entropy) == (-3.0, -3.0)  # motion: -1 x 3 dimensions
-    grip_coef = float(model.log_grip_ent_coef.detach())
-    assert grip_coef != 0.0  # it learned
-    train(out, TrainConfig(variant="state", total_steps=600, grip_target_entropy=-3.0, **nstep, **TINY), resume=True,
-          progress=False)
-    resumed = restore(latest_checkpoint(out))
-    assert isinstance(resumed, SplitEntropySAC) and resumed.num_timesteps == 600
-    assert float(resumed.log_grip_ent_coef.detach()) != grip_coef
-    assert isinstance(load_policy(out), SplitEntropySAC)
-
-
-def test_default_run_keeps_sb3s_sac_and_the_option_splits_the_entropy_target():
-    config = TrainConfig(variant="state", **TINY)
-    assert config.grip_target_entropy is None and "grip" not in config.label
-    default = build_model(config, _Noise())
-    assert type(default) is SAC and default.target_entropy == -4.0  # -1 x 4 dimensions, one temperature
-    split = build_model(TrainConfig(variant="state", grip_target_entropy=-2.0, **TINY), _Noise())
-    assert isinstance(split, SplitEntropySAC)
-    assert (split.target_entropy, split.grip_target_entropy) == (-3.0, -2.0)  # motion: -1 x 3; the grip its own
-
-
-def test_entropy_schedule_moves_the_motion_target_and_leaves_the_grips(tmp_path):
-    config = TrainConfig(variant="state", total_steps=300, grip_target_entropy=-3.0, target_entropy_final=-2.0,
-                         target_entropy_from=100, **TINY)
-    assert config.label == "state (target entropy -1 to -2 from 0.1k, grip target entropy -3)"
-    train(tmp_path / "run", config, progress=False)
-    model = restore(latest_checkpoint(tmp_path / "run"))
-    assert (model.target_entropy, model.grip_target_entropy) == (pytest.approx(-6.0), -3.0)  # motion: -2 x 3
-
-
-@pytest.mark.parametrize("options, match", [
-    ({"grip_target_entropy": 11.0}, r"grip_target_entropy must lie in \[-50, 10\]"),
-    ({"grip_target_entropy": float("nan")}, "grip_target_entropy must lie in"),
-    ({"grip_target_entropy": -2.0, "variant": "visual"}, "grip_target_entropy is not for the visual variant"),
-])
-def test_bad_grip_target_entropy_is_refused(options, match):
-    with pytest.raises(ValueError, match=match):
-        TrainConfig(**options)
 
 
 def _held_buffer(n_envs: int = 2) -> HeldReplayBuffer:
@@ -221,49 +170,27 @@ def test_held_states_get_their_own_temperature_and_their_own_policy_noise():
     assert float(entropy[held].mean()) < float(entropy[~held].mean()) - 1.5
 
 
-def test_grip_and_held_temperatures_together_survive_save_and_load(tmp_path):
-    model = _model(grip_target_entropy=-2.5, held_target_entropy=-9.0, env=_HeldNoise())
-    model.learn(200)
-    model.save(tmp_path / "model.zip")
-    loaded = SplitEntropySAC.load(tmp_path / "model.zip", env=_HeldNoise(), device="cpu")
-    assert (loaded.grip_target_entropy, loaded.held_target_entropy, loaded.target_entropy) == (-2.5, -9.0, -3.0)
-    for name in ("log_ent_coef", "log_grip_ent_coef", "log_held_ent_coef"):
-        torch.testing.assert_close(getattr(loaded, name), getattr(model, name))
-    assert loaded.ent_coef_optimizer.param_groups[0]["params"][2] is loaded.log_held_ent_coef
-    assert isinstance(loaded.replay_buffer, HeldReplayBuffer)
-
-
-def test_held_target_in_a_training_run_resumes_and_labels_it(tmp_path):
+def test_the_default_run_has_a_held_target_resumes_with_it_and_without_it_is_sb3s_sac(tmp_path):
     out = tmp_path / "run"
-    config = TrainConfig(variant="state", total_steps=300, held_target_entropy=-3.0, **TINY)
-    assert config.label == "state (held target entropy -3)"
+    config = TrainConfig(variant="state", total_steps=300, **TINY)
+    assert config.held_target_entropy == -3.0 and config.label.startswith("state (")
+    assert "held_target_entropy" not in config.label  # the default
     train(out, config, progress=False)
     model = restore(latest_checkpoint(out))
-    assert isinstance(model, SplitEntropySAC) and model.grip_target_entropy is None
-    assert (model.target_entropy, model.held_target_entropy) == (-4.0, -12.0)  # -1 and -3 x 4 dimensions
+    assert isinstance(model, SplitEntropySAC)
+    # at the end of the run: the free target has fallen from -1 to -3 per dimension, the held one is -3 (x 4 each)
+    assert (model.target_entropy, model.held_target_entropy) == (-12.0, -12.0)
     buffer = model.replay_buffer
     assert buffer.next_held[:buffer.pos].any()  # the oracle's grasps (and the policy's contacts) are flagged
     assert buffer.current_held.tolist() == [0.0, 0.0]  # restored: the environments start fresh episodes
     held_coef = float(model.log_held_ent_coef.detach())
     assert held_coef != 0.0
-    train(out, TrainConfig(variant="state", total_steps=600, held_target_entropy=-3.0, **TINY), resume=True,
-          progress=False)
+    train(out, TrainConfig(variant="state", total_steps=600, **TINY), resume=True, progress=False)
     resumed = load_policy(out)
     assert isinstance(resumed, SplitEntropySAC) and resumed.num_timesteps == 600
     assert float(resumed.log_held_ent_coef.detach()) != held_coef
-    with_grip = build_model(TrainConfig(variant="state", held_target_entropy=-3.0, grip_target_entropy=-2.0, **TINY),
-                            _HeldNoise())
-    assert (with_grip.target_entropy, with_grip.held_target_entropy) == (-3.0, -9.0)  # the motion's 3 dimensions
-
-
-@pytest.mark.parametrize("options, match", [
-    ({"held_target_entropy": -51.0}, r"held_target_entropy must lie in \[-50, 10\]"),
-    ({"grip_target_entropy": -2.0, "variant": "visual"}, "grip_target_entropy is not for the visual variant"),
-    ({"held_target_entropy": -2.0, "n_steps": 3}, r"held_target_entropy needs train.n_steps = 1"),
-])
-def test_bad_split_entropy_targets_are_refused(options, match):
-    with pytest.raises(ValueError, match=match):
-        TrainConfig(**options)
+    plain = build_model(TrainConfig(variant="state", held_target_entropy=None, **TINY), _Noise())
+    assert type(plain) is SAC and plain.target_entropy == -4.0  # -1 x 4 dimensions, one temperature
 
 
 def test_held_snapshot_buffer_samples_what_the_snapshot_buffer_samples_and_the_flags_of_those_rows():
@@ -302,12 +229,12 @@ def test_visual_variant_takes_a_held_target_trains_each_temperature_on_its_own_s
 
     out = tmp_path / "run"
     options = {**TINY, "learning_starts": 50}
-    config = TrainConfig(variant="visual", total_steps=200, held_target_entropy=-3.0, **options)
-    assert config.label == "visual (held target entropy -3)"
+    config = TrainConfig(variant="visual", total_steps=200, **options)  # held target -3 by default
     train(out, config, progress=False)
     model = restore(latest_checkpoint(out))
     assert isinstance(model, SnapshotSAC) and isinstance(model.replay_buffer, HeldSnapshotReplayBuffer)
-    assert (model.target_entropy, model.held_target_entropy) == (-4.0, -12.0)  # -1 and -3 x 4 dimensions
+    # at the end of the run: the free target has fallen from -1 to -3 per dimension, the held one is -3 (x 4 each)
+    assert (model.target_entropy, model.held_target_entropy) == (-12.0, -12.0)
     buffer = model.replay_buffer
     assert buffer.next_held[:buffer.pos].any()  # the oracle's grasps are flagged
     held_coef = float(model.log_held_ent_coef.detach())
@@ -324,8 +251,7 @@ def test_visual_variant_takes_a_held_target_trains_each_temperature_on_its_own_s
         assert float(getattr(model, moves).detach()) != before[moves], moves
         assert float(getattr(model, stays).detach()) == before[stays], stays
 
-    train(out, TrainConfig(variant="visual", total_steps=300, held_target_entropy=-3.0, **options), resume=True,
-          progress=False)
+    train(out, TrainConfig(variant="visual", total_steps=300, **options), resume=True, progress=False)
     resumed = load_policy(out)
     assert isinstance(resumed, SnapshotSAC) and resumed.num_timesteps == 300
     assert resumed.held_target_entropy == -12.0 and float(resumed.log_held_ent_coef.detach()) != held_coef

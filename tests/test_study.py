@@ -122,12 +122,17 @@ def test_a_study_run_entry_can_pin_a_policy_step(tmp_path):
 def test_study_training_jobs_take_each_variants_defaults_and_the_given_options(tmp_path):
     path = tmp_path / "study.toml"
     path.write_text("[train]\nvariants = ['latent_env', 'latent']\nseeds = [3]\ntotal_steps = 500\n"
-                    "[train.options]\nnet_arch = [16, 16]\ntask = { horizon = 30 }\n")
+                    "[train.options]\nnet_arch = [16, 16]\ntask = { object_ids = ['box/0'] }\n"
+                    "reward = { touch = 0.0 }\n")
     jobs = {job.config.variant: job.config for job in load_study(path, tmp_path / "out")["jobs"]}
-    # a study is not a saved run: latent_env gets today's default factor on e, not the pre-option 1
-    assert jobs["latent_env"].e_scale == 0.25 and jobs["latent"].e_scale == 1.0
+    assert jobs["latent_env"].input_e_scale == 0.25 and jobs["latent"].input_e_scale == 1.0
     assert all(c.seed == 3 and c.total_steps == 500 and c.net_arch == (16, 16) for c in jobs.values())
-    assert all(c.task.horizon == 30 and c.task.randomize_physics for c in jobs.values())
+    assert all(c.task.object_ids == ("box/0",) and c.task.randomize_physics for c in jobs.values())
+    assert all(c.reward["touch"] == 0.0 and c.reward["lift_speed"] == -3.0 for c in jobs.values())  # over defaults
+    path.write_text("[train]\nvariants = ['latent']\nseeds = [0]\ntotal_steps = 500\n"
+                    "[train.options]\ntask = { horizon = 30 }\n")
+    with pytest.raises(ValueError, match=r"unknown train.task setting\(s\) \['horizon'\]"):
+        load_study(path, tmp_path / "out")
 
 
 def test_local_ray_workers_run_at_the_callers_niceness_not_rays_15(monkeypatch):

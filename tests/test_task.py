@@ -18,19 +18,20 @@ import trimesh
 from gymnasium.utils.env_checker import check_env
 
 from adaptgrasp.sim import physics as phys
-from adaptgrasp.sim.grippers import HELD_OUT_FIRST_ID, TIP_BELOW_TCP, GripperRanges, make_gripper
+from adaptgrasp.sim.grippers import HELD_OUT_FIRST_ID, TIP_BELOW_TCP, make_gripper
 from adaptgrasp.sim.objects import TRAIN_FAMILIES, SizeLimits, target_from_id
 from adaptgrasp.sim.scene import CameraPose
 from adaptgrasp.sim.scripted import ScriptedController, ScriptedSettings, run_episodes
 from adaptgrasp.sim.snapshot import SensorConfig, SnapshotRenderer
-from adaptgrasp.sim.task import FAILURES, GraspLiftEnv, RewardWeights, TaskConfig
+from adaptgrasp.sim import rewards
+from adaptgrasp.sim.config import TaskConfig
+from adaptgrasp.sim.task import FAILURES, GraspLiftEnv
 
 ENV_ID = "adaptgrasp/GraspLift-v0"
 INFO_KEYS = {"success", "is_success", "is_grasped", "lift_height", "failure", "physics", "e", "e_saturated",
              "object_id", "gripper_id"}
 RESET_KEYS = INFO_KEYS | {"q0", "gripper_params"}
-TERM_NAMES = {"reach", "precision", "grasp_precision", "grasp", "lift", "success", "touch", "closing_descent",
-              "fast_lift"}
+TERM_NAMES = {"reach", "grasp_precision", "grasp", "lift", "success", "touch", "closing_descent", "lift_speed"}
 
 
 @pytest.fixture
@@ -72,7 +73,8 @@ def tcp_z(env):
 
 
 # ---------------------------------------------------------------------------------------------- 1. API / spaces
-@pytest.mark.parametrize("overrides", [{}, {"proprioception": True}, {"action_mode": "pos_yaw"}])
+@pytest.mark.parametrize("overrides", [{}, {"proprioception": False, "setpoint_error": False},
+                                       {"action_mode": "pos_yaw"}])
 def test_gymnasium_env_checker_passes(overrides):
     env = gymnasium.make(ENV_ID, **overrides)
     with warnings.catch_warnings(record=True) as caught:
@@ -87,14 +89,15 @@ def test_gymnasium_env_checker_passes(overrides):
 def test_spaces_match_the_card():
     assert GraspLiftEnv().action_space == gymnasium.spaces.Box(-1.0, 1.0, (4,), np.float32)
     assert GraspLiftEnv(action_mode="pos_yaw").action_space == gymnasium.spaces.Box(-1.0, 1.0, (5,), np.float32)
-    space = GraspLiftEnv(proprioception=True).observation_space
+    space = GraspLiftEnv().observation_space
     assert set(space.spaces) == {"p", "e", "proprio"}
-    assert space["p"].shape == (3,) and space["e"].shape == (8,) and space["proprio"].shape == (2,)
+    assert space["p"].shape == (3,) and space["e"].shape == (8,) and space["proprio"].shape == (5,)
     assert np.all(space["e"].low == -1) and np.all(space["e"].high == 1)
-    assert set(GraspLiftEnv().observation_space.spaces) == {"p", "e"}
+    assert GraspLiftEnv(setpoint_error=False).observation_space["proprio"].shape == (2,)
+    assert set(GraspLiftEnv(proprioception=False, setpoint_error=False).observation_space.spaces) == {"p", "e"}
 
 
-@pytest.mark.parametrize("overrides", [{}, {"proprioception": True, "action_mode": "pos_yaw"}])
+@pytest.mark.parametrize("overrides", [{}, {"proprioception": False, "setpoint_error": False, "action_mode": "pos_yaw"}])
 def test_random_rollout_stays_in_observation_space(overrides):
     env = gymnasium.make(ENV_ID, snapshot=False, **overrides)
     base = env.unwrapped
@@ -112,7 +115,7 @@ def test_random_rollout_stays_in_observation_space(overrides):
         np.testing.assert_array_equal(info["e"], e0)
         if "proprio" in obs:
             qf = base.data.qpos[base.handles.finger_qpos]
-            np.testing.assert_allclose(obs["proprio"], [base.gripper.max_aperture - qf.sum(), tcp_z(base)], atol=1e-6)
+            np.testing.assert_allclose(obs["proprio"][:2], [base.gripper.max_aperture - qf.sum(), tcp_z(base)], atol=1e-6)
         assert length <= base.config.horizon
         if terminated or truncated:
             assert info["success"] or info["failure"] in FAILURES
@@ -233,7 +236,7 @@ def test_reset_info_contract(make_env):
 
 
 def test_gripper_starts_open_above_the_object(make_env):
-    env = make_env(snapshot=False, proprioception=True)
+    env = make_env(snapshot=False, setpoint_error=False)
     lo, hi = env.config.tcp_start_z
     for seed in range(10):
         obs, _ = env.reset(seed=seed)
@@ -247,8 +250,8 @@ def test_gripper_starts_open_above_the_object(make_env):
 
 def test_setpoint_error_is_near_zero_in_free_motion_and_large_when_pushing_into_the_table(make_env):
     with pytest.raises(ValueError, match="setpoint_error=True needs proprioception=True"):
-        TaskConfig(setpoint_error=True)
-    env = make_env(snapshot=False, proprioception=True, setpoint_error=True)
+        TaskConfig(proprioception=False)
+    env = make_env(snapshot=False)  # the default proprioception: gap, TCP height, set-point error
     assert env.observation_space["proprio"].shape == (5,)
     obs, _ = env.reset(seed=0)
     assert np.allclose(obs["proprio"][2:], 0.0, atol=1e-6)
@@ -299,10 +302,11 @@ def test_step_info_and_reward_terms(make_env):
         assert info["physics"] == reset_info["physics"] and info["object_id"] == reset_info["object_id"]
         terms = info["reward_terms"]
         assert set(terms) == TERM_NAMES
-        assert terms["reach"] == pytest.approx(1 - math.tanh(10 * np.linalg.norm(obs["p"])), abs=1e-6)
-        assert terms["precision"] == pytest.approx(1 - math.tanh(50 * np.linalg.norm(obs["p"])), abs=1e-6)
+        assert all(0.0 <= value <= 1.0 for value in terms.values()), terms  # every term lies in [0, 1]
+        distance = np.linalg.norm(obs["p"])  # the step's own displacement
+        assert terms["reach"] == pytest.approx(1 - math.tanh(10 * distance), abs=1e-6)
         assert terms["grasp"] == float(info["is_grasped"])
-        assert terms["grasp_precision"] == pytest.approx(terms["grasp"] * terms["precision"])
+        assert terms["grasp_precision"] == pytest.approx(terms["grasp"] * (1 - math.tanh(50 * distance)), abs=1e-6)
         assert terms["lift"] == pytest.approx(terms["grasp"] * min(max(info["lift_height"] / 0.08, 0.0), 1.0))
         assert terms["success"] == float(info["success"])
     assert any(s[4]["is_grasped"] for s in steps)
@@ -312,28 +316,72 @@ def test_step_info_and_reward_terms(make_env):
     assert not any(s[4]["success"] for s in steps[:-1]) and steps[-1][2] and not steps[-1][3]
 
 
-@pytest.mark.parametrize("fill_horizon, fill_discount", [(True, 1.0), (False, 1.0), (True, 0.8)])
-def test_dense_reward_is_the_weighted_sum(make_env, fill_horizon, fill_discount):
-    weights = RewardWeights(reach=0.5, precision=0.25, grasp_precision=0.75, grasp=1.5, lift=3.0, success=7.0,
-                            fill_horizon=fill_horizon, fill_discount=fill_discount)
-    env = make_env(snapshot=False, randomize_physics=False, reward_weights=weights)
+@pytest.mark.parametrize("fill_discount", [1.0, 0.8])
+def test_dense_reward_is_the_weighted_sum_of_the_terms_plus_the_fill(make_env, fill_discount):
+    weights = {"reach": 0.5, "grasp_precision": 0.75, "grasp": 1.5, "lift": 3.0, "success": 7.0, "touch": -2.0,
+               "closing_descent": 0.0, "lift_speed": -1.0}
+    env = make_env(snapshot=False, randomize_physics=False, reward_weights=weights, fill_discount=fill_discount)
     _, steps = rollout(env, oracle_policy(ScriptedController("fixed")), seed=1)
     assert steps[-1][4]["success"] and len(steps) < env.config.horizon
     for t, (_, reward, *_, info) in enumerate(steps, start=1):
         terms = info["reward_terms"]
-        expected = (0.5 * terms["reach"] + 0.25 * terms["precision"] + 0.75 * terms["grasp_precision"]
-                    + 1.5 * terms["grasp"] + 3.0 * terms["lift"] + 7.0 * terms["success"])
-        if terms["success"] and fill_horizon:
+        expected = sum(weights[name] * terms[name] for name in weights)
+        if terms["success"]:  # the fill: the positive weights of the per-step terms, for each remaining step
             remaining = env.config.horizon - t
-            expected += (0.5 + 0.25 + 0.75 + 1.5 + 3.0) * sum(fill_discount ** k for k in range(1, remaining + 1))
+            expected += (0.5 + 0.75 + 1.5 + 3.0) * sum(fill_discount ** k for k in range(1, remaining + 1))
         assert reward == pytest.approx(expected, rel=1e-9, abs=1e-12)
 
 
-def test_touch_and_closing_descent_penalties_are_subtracted_per_step(make_env):
+def test_the_default_reward_is_the_recommended_weights_discounted_like_training():
+    config = TaskConfig()
+    assert config.reward_weights == rewards.DEFAULT_WEIGHTS == {
+        "reach": 1.0, "grasp_precision": 2.0, "grasp": 1.0, "lift": 2.0, "success": 10.0, "touch": -1.5,
+        "closing_descent": -3.0, "lift_speed": -3.0}
+    assert config.fill_discount == 0.9
+    # a partial mapping changes only the terms it names
+    assert TaskConfig(reward_weights={"touch": 0.0}).reward_weights == {**rewards.DEFAULT_WEIGHTS, "touch": 0.0}
+
+
+@pytest.mark.parametrize("weights, match", [
+    ({"fast_lift": 1.0}, r"unknown reward term\(s\) \['fast_lift'\]; accepted: \['reach', 'grasp_precision'"),
+    ({"touch": math.inf}, r"reward_weights.touch must be a finite number in \[-100, 100\]"),
+    ({"lift": 101.0}, r"reward_weights.lift must be a finite number"),
+    ({"lift": "2"}, r"reward_weights.lift must be a finite number"),
+    ([("lift", 2.0)], r"reward_weights must be a mapping"),
+])
+def test_bad_reward_weights_are_refused_naming_the_term(weights, match):
+    with pytest.raises(ValueError, match=match):
+        TaskConfig(reward_weights=weights)
+
+
+@pytest.mark.parametrize("discount", [0.0, -0.5, 1.5])
+def test_fill_discount_outside_its_range_is_refused(discount):
+    with pytest.raises(ValueError, match=r"fill_discount must lie in \(0, 1\]"):
+        TaskConfig(fill_discount=discount)
+
+
+def test_every_reward_term_lies_in_zero_one_for_any_step_outcome():
+    """What the success fill's per-step maximum rests on (rewards.dense_reward): each term in [0, 1]."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    unit = st.floats(0.0, 1.0)
+
+    @settings(max_examples=300, deadline=None)
+    @given(st.floats(0.0, 1.0), st.booleans(), unit, st.booleans(), st.booleans(), unit, st.floats(-1.0, 1.0))
+    def check(distance, held, lift_fraction, success, touching, closing_descent, lift_command):
+        outcome = rewards.StepOutcome(distance, held, lift_fraction, success, touching, closing_descent, lift_command)
+        values = rewards.terms(outcome)
+        assert set(values) == set(rewards.TERMS) and all(0.0 <= v <= 1.0 for v in values.values()), values
+
+    check()
+
+
+def test_touch_and_closing_descent_penalties_are_charged_per_step(make_env):
     """The oracle, made to keep descending at full speed while its jaws close (seed 10 also bumps the object with one
-    pad before the hold): each penalty term reads what it names, and the reward subtracts them with their weights."""
-    weights = RewardWeights(touch_penalty=0.5, closing_descent_penalty=2.0)
-    env = make_env(snapshot=False, randomize_physics=False, reward_weights=weights)
+    pad before the hold): each penalty term reads what it names, and the reward charges them with their weights."""
+    env = make_env(snapshot=False, randomize_physics=False,
+                   reward_weights={"touch": -0.5, "closing_descent": -2.0, "lift_speed": 0.0, "grasp_precision": 0.0})
     controller = ScriptedController("fixed")
     env.reset(seed=10)
     controller.reset(env)
@@ -352,16 +400,17 @@ def test_touch_and_closing_descent_penalties_are_subtracted_per_step(make_env):
         expected = (terms["reach"] + terms["grasp"] + 2.0 * terms["lift"] + 10.0 * terms["success"]
                     - 0.5 * terms["touch"] - 2.0 * terms["closing_descent"])
         if terms["success"]:
-            expected += 4.0 * (env.config.horizon - len(rows))  # the fill: penalties are 0 at the per-step maximum
+            fill = sum(0.9 ** k for k in range(1, env.config.horizon - len(rows) + 1))
+            expected += 4.0 * fill  # the fill: penalties are 0 at the per-step maximum
         assert reward == pytest.approx(expected, rel=1e-9, abs=1e-12)
     assert sum(r[2]["touch"] for r in rows) >= 2 and sum(r[2]["closing_descent"] for r in rows) >= 2
 
 
-def test_lift_speed_penalty_is_subtracted_while_held_above_the_free_speed(make_env):
-    """The fixed oracle lifts at full speed: every held step with z command 1 pays (1 - free) x the weight, the steps
-    before the hold pay nothing, and the reward subtracts exactly that."""
-    weights = RewardWeights(lift_speed_penalty=1.5, lift_speed_free=0.25)
-    env = make_env(snapshot=False, randomize_physics=False, reward_weights=weights)
+def test_lift_speed_is_charged_while_held_above_the_free_speed(make_env):
+    """The fixed oracle lifts at full speed: every held step with z command 1 pays (1 - LIFT_SPEED_FREE) x the
+    weight, the steps before the hold pay nothing."""
+    env = make_env(snapshot=False, randomize_physics=False,
+                   reward_weights={"touch": 0.0, "closing_descent": 0.0, "lift_speed": -1.5, "grasp_precision": 0.0})
     controller = ScriptedController("fixed")
     env.reset(seed=3)
     controller.reset(env)
@@ -372,33 +421,15 @@ def test_lift_speed_penalty_is_subtracted_while_held_above_the_free_speed(make_e
         done = terminated or truncated
         rows.append((action, reward, info["reward_terms"], info["is_grasped"]))
     assert info["success"]
+    free = rewards.LIFT_SPEED_FREE
     for action, reward, terms, held in rows:
-        assert terms["fast_lift"] == pytest.approx(float(held) * max(0.0, float(np.clip(action[2], -1, 1)) - 0.25))
+        assert terms["lift_speed"] == pytest.approx(float(held) * max(0.0, float(np.clip(action[2], -1, 1)) - free))
         expected = (terms["reach"] + terms["grasp"] + 2.0 * terms["lift"] + 10.0 * terms["success"]
-                    - 1.5 * terms["fast_lift"])
+                    - 1.5 * terms["lift_speed"])
         if terms["success"]:
-            expected += 4.0 * (env.config.horizon - len(rows))  # the fill: the penalty is 0 at the per-step maximum
+            expected += 4.0 * sum(0.9 ** k for k in range(1, env.config.horizon - len(rows) + 1))
         assert reward == pytest.approx(expected, rel=1e-9, abs=1e-12)
-    assert sum(r[2]["fast_lift"] > 0.7 for r in rows) >= 2  # full-speed held steps were charged
-
-
-@pytest.mark.parametrize("free", [-0.1, 1.0, math.nan])
-def test_lift_speed_free_outside_its_range_is_refused(free):
-    with pytest.raises(ValueError, match=r"reward_weights.lift_speed_free must lie in \[0, 1\)"):
-        TaskConfig(reward_weights=RewardWeights(lift_speed_free=free))
-
-
-@pytest.mark.parametrize("name", ["touch_penalty", "closing_descent_penalty", "lift_speed_penalty"])
-def test_a_negative_or_non_finite_penalty_is_refused(name):
-    for value in (-0.5, math.inf):
-        with pytest.raises(ValueError, match=rf"reward_weights.{name} must be finite and >= 0"):
-            TaskConfig(reward_weights=RewardWeights(**{name: value}))
-
-
-@pytest.mark.parametrize("discount", [0.0, -0.5, 1.5])
-def test_fill_discount_outside_its_range_is_refused(discount):
-    with pytest.raises(ValueError, match=r"reward_weights.fill_discount must lie in \(0, 1\]"):
-        TaskConfig(reward_weights=RewardWeights(fill_discount=discount))
+    assert sum(r[2]["lift_speed"] > 0.6 for r in rows) >= 2  # full-speed held steps were charged
 
 
 def test_sparse_reward_is_zero_until_success(make_env):
@@ -556,7 +587,7 @@ def test_oracle_succeeds_at_nominal_physics(make_env):
     records = run_episodes(env, ScriptedController("fixed"), episodes=30, seed=1000)
     successes = [r for r in records if r["success"]]
     assert len(successes) >= 27, [(r["object_id"], r["gripper_id"], r["failure"]) for r in records]
-    assert all(r["failure"] is None and r["length"] < env.config.horizon for r in successes)
+    assert all(r["failure"] == "none" and r["length"] < env.config.horizon for r in successes)
     assert all(r["object_id"].split("/")[0] in TRAIN_FAMILIES and r["gripper_id"] < 100 for r in records)
     assert len({r["object_id"] for r in records}) > 20 and len({r["gripper_id"] for r in records}) > 15
 
@@ -685,7 +716,6 @@ def test_too_slow_a_lift_is_insufficient_lift(make_env):
         assert max(s[4]["lift_height"] for s in steps) < env.config.lift_height
 
 
-
 def test_the_oracle_aims_off_centre_along_the_fingers_width_when_told(make_env):
     env = make_env(snapshot=False, randomize_physics=False)
     for offset in (0.0, 0.006):
@@ -713,43 +743,6 @@ def test_the_oracle_grasps_higher_on_the_object_when_told(make_env):
     assert abs(heights[0.01] - heights[0.0] - 0.01) < 0.002
     with pytest.raises(ValueError, match="grasp_raise"):
         ScriptedController("fixed", ScriptedSettings(grasp_raise=-0.01))
-
-
-def test_close_radius_keeps_the_jaws_open_off_centre_before_contact(make_env):
-    # the oracle aiming 6 mm off along the fingers' width: a 4 mm radius refuses the grasp, an 8 mm one lets it close
-    controller = ScriptedController("fixed", ScriptedSettings(aim_offset=0.006))
-    for radius, closes in ((0.004, False), (0.008, True), (0.0, True)):
-        env = make_env(snapshot=False, randomize_physics=False, close_radius=radius)
-        env.reset(seed=0)
-        controller.reset(env)
-        gaps, done = [], False
-        while not done:
-            *_, terminated, truncated, info = env.step(controller.act(env))
-            gaps.append(env._last_state["gap"])
-            done = terminated or truncated
-        assert info["success"] == closes
-        if not closes:  # commanded shut for most of the episode, the jaws never closed
-            assert min(gaps) > 0.99 * env.gripper.max_aperture and info["failure"] == "no_grasp"
-    with pytest.raises(ValueError, match=r"close_radius must lie in \[0, 0.05\] m"):
-        make_env(close_radius=0.1)
-
-
-def test_close_radius_lets_closing_jaws_squeeze_the_object_sideways(make_env):
-    # a morphed cube that the centred oracle's closing jaws push ~24 mm along their width before both pads hold it:
-    # the gate is checked only before contact, so it does not reopen them (checked until the hold, it did)
-    env = make_env(snapshot=False, close_radius=0.004, gripper_ranges=GripperRanges().with_grip_force_scaled(1.25))
-    controller = ScriptedController("adaptive")
-    env.reset(seed=5_000_005)
-    controller.reset(env)
-    widest, done = 0.0, False
-    while not done:
-        *_, terminated, truncated, info = env.step(controller.act(env))
-        done = terminated or truncated
-        if not env._ever_grasped:
-            p, yaw = env._last_state["p"], env._setpoint[3]
-            widest = max(widest, abs(math.cos(yaw) * p[0] + math.sin(yaw) * p[1]))
-    assert info["object_id"] == "morphed_cube/160" and widest > 0.01  # pushed far past the radius before the hold
-    assert info["success"]
 
 
 # ---------------------------------------------------------------------------------------------- 7. bad input

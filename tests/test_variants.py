@@ -11,7 +11,7 @@ from adaptgrasp.learning.variants import (
     make_variant_env,
     snapshot_image,
 )
-from adaptgrasp.sim.task import TaskConfig
+from adaptgrasp.sim.config import TaskConfig
 
 
 def _rollout(env, seed, steps=6):
@@ -26,11 +26,16 @@ def _rollout(env, seed, steps=6):
     return trace
 
 
-@pytest.mark.parametrize("proprioception, d_p", [(False, 3), (True, 5)])
+def _unsymlog(x):
+    return np.sign(x) * np.expm1(np.abs(x)) * P_SYMLOG_UNIT
+
+
+@pytest.mark.parametrize("task, d_p", [({"proprioception": False, "setpoint_error": False}, 3),
+                                       ({"setpoint_error": False}, 5), ({}, 8)])
 @pytest.mark.parametrize("variant, d_e", [("latent", 0), ("latent_env", 8)])
-def test_latent_variants_sizes_and_only_p_changes(grammar_dir, variant, d_e, proprioception, d_p):
-    size = 32 + d_p + d_e  # 35 / 43 with the displacement alone, 37 / 45 with finger gap and TCP height
-    env = make_variant_env(variant, TaskConfig(proprioception=proprioception), grammar_dir=str(grammar_dir))
+def test_latent_variants_sizes_and_only_p_changes(grammar_dir, variant, d_e, task, d_p):
+    size = 32 + d_p + d_e  # 35 / 43 with the displacement alone (the paper's example), 40 / 48 by default
+    env = make_variant_env(variant, TaskConfig(**task), grammar_dir=str(grammar_dir))
     assert env.observation_space.shape == (size,)
     trace = np.stack(_rollout(env, seed=3))
     assert trace.shape[1] == size and np.all(np.isfinite(trace))
@@ -38,11 +43,11 @@ def test_latent_variants_sizes_and_only_p_changes(grammar_dir, variant, d_e, pro
     assert set(changing) <= set(range(32, 32 + d_p)) and len(changing) > 0  # p_t sits right after z_0 (32)
     _, info = env.reset(seed=3)
     base = env.unwrapped
-    p_t = trace[0][32:32 + d_p] / P_SCALE
-    assert np.allclose(p_t[:3], base.data.xpos[base.handles.target_body] - base.data.qpos[base._arm_slice][:3],
+    p_t = trace[0][32:32 + d_p]
+    assert np.allclose(_unsymlog(p_t[:3]), base.data.xpos[base.handles.target_body] - base.data.qpos[base._arm_slice][:3],
                        atol=1e-5)
-    if proprioception:  # finger gap and TCP height, as the simulator has them
-        assert np.allclose(p_t[3:], [base._last_state["gap"], base._last_state["tcp_z"]], atol=1e-5)
+    if d_p > 3:  # finger gap and TCP height, as the simulator has them, in decimetres
+        assert np.allclose(p_t[3:5] / P_SCALE, [base._last_state["gap"], base._last_state["tcp_z"]], atol=1e-5)
     if variant == "latent_env":
         assert np.allclose(trace[0][32 + d_p:], info["e"])
     env.close()
@@ -58,77 +63,18 @@ def test_latent_code_differs_between_episodes(grammar_dir):
     env.close()
 
 
-def test_latent_env_with_the_e_free_encoder_is_latent_plus_e(grammar_dir):
-    """The z_encoder ablation: z_0 of the latent variant's encoder, then p_t and e as in latent_env."""
+def test_e_scale_defaults_per_variant():
     from adaptgrasp.learning.config import TrainConfig
 
-    latent = make_variant_env("latent", grammar_dir=str(grammar_dir))
-    ablated = make_variant_env("latent_env", grammar_dir=str(grammar_dir), encoder="latent")
-    own = make_variant_env("latent_env", grammar_dir=str(grammar_dir))
-    a, _ = latent.reset(seed=11)
-    b, info = ablated.reset(seed=11)
-    c, _ = own.reset(seed=11)
-    assert b.shape == c.shape and np.array_equal(b[: a.shape[0]], a)
-    assert np.allclose(b[a.shape[0]:], info["e"]) and not np.array_equal(b[:32], c[:32])
-    for env in (latent, ablated, own):
-        env.close()
-    assert TrainConfig(variant="latent_env", z_encoder="latent").encoder_artifact == "latent"
-    assert TrainConfig(variant="latent_env", z_encoder="latent").label == "latent_env (z_encoder latent)"
-    assert TrainConfig(variant="latent_env", z_encoder="latent", e_scale=0.1).label == \
-        "latent_env (z_encoder latent, e_scale 0.1)"
-    assert TrainConfig(variant="latent").label == "latent"
-    assert TrainConfig(variant="latent").encoder_artifact == "latent"
-    assert TrainConfig(variant="state").encoder_artifact is None
-    with pytest.raises(ValueError, match="latent_env variant only"):
-        TrainConfig(variant="latent", z_encoder="latent")
-
-
-def test_stale_e_shows_each_episode_the_previous_episodes_e(grammar_dir):
-    """The e_observed control: the e block (and the encoder's e) of episode k is episode k-1's true e."""
-    from adaptgrasp.learning.config import TrainConfig
-
-    env = make_variant_env("latent_env", grammar_dir=str(grammar_dir), e_observed="stale")
-    true_e = []
-    for k in range(3):
-        obs, info = env.reset(seed=20 + k)
-        true_e.append(info["e_true"])
-        assert np.allclose(obs[-8:], true_e[k - 1] if k else true_e[0])
-        assert np.array_equal(info["e"], obs[-8:])
-        obs, *_, info = env.step(np.zeros(env.action_space.shape, np.float32))
-        assert np.allclose(obs[-8:], true_e[k - 1] if k else true_e[0])
-    assert not np.allclose(true_e[1], true_e[2])
-    env.close()
-    # the encoder reads the stale e too: latent_env's z_0 (its fusion model takes e) differs from the true-e one
-    stale, plain = (make_variant_env("latent_env", grammar_dir=str(grammar_dir), e_observed=mode)
-                    for mode in ("stale", "true"))
-    stale.reset(seed=20)
-    a, _ = stale.reset(seed=21)
-    b, _ = plain.reset(seed=21)
-    assert not np.allclose(a[:32], b[:32])  # z_0 encoded with episode 20's e
-    assert np.array_equal(a[32:-8], b[32:-8])  # same episode: same p_t
-    stale.close()
-    plain.close()
-    assert TrainConfig(variant="latent_env", e_observed="stale").label == "latent_env (stale e)"
-    with pytest.raises(ValueError, match="e_observed 'stale' is for the latent_env variant only"):
-        TrainConfig(variant="latent", e_observed="stale")
-    with pytest.raises(ValueError, match="e_observed must be 'true' or 'stale'"):
-        make_variant_env("latent_env", grammar_dir=str(grammar_dir), e_observed="noise")
-
-
-def test_e_scale_defaults_per_variant_and_is_saved_resolved():
-    from adaptgrasp.learning.config import TrainConfig
-
-    assert TrainConfig(variant="latent_env").e_scale == 0.25 and TrainConfig(variant="latent_env").label == "latent_env"
-    assert TrainConfig(variant="latent_env", e_scale=1.0).label == "latent_env (e_scale 1)"
-    assert TrainConfig(variant="latent").e_scale == 1.0 and TrainConfig(variant="state").e_scale == 1.0
-    assert TrainConfig(variant="latent_env").to_dict()["e_scale"] == 0.25
-    # a config saved before the option existed ran with e unscaled
-    assert TrainConfig.from_dict({"variant": "latent_env"}).e_scale == 1.0
-    assert TrainConfig.from_dict({"variant": "latent"}).e_scale == 1.0
+    assert TrainConfig(variant="latent_env").input_e_scale == 0.25 and TrainConfig(variant="latent_env").label == \
+        "latent_env"
+    assert TrainConfig(variant="latent_env", e_scale=1.0).label == "latent_env (e_scale=1)"
+    assert TrainConfig(variant="latent").input_e_scale == 1.0 and TrainConfig(variant="state").input_e_scale == 1.0
+    assert TrainConfig.from_dict(TrainConfig(variant="latent_env", e_scale=0.5).to_dict()).input_e_scale == 0.5
 
 
 def test_visual_variant_holds_the_first_snapshot():
-    env = make_variant_env("visual", TaskConfig(proprioception=True))
+    env = make_variant_env("visual", TaskConfig(setpoint_error=False))
     trace = _rollout(env, seed=2)
     assert env.observation_space["image"].shape == (4, 64, 64)
     first = trace[0]["image"]
@@ -153,20 +99,20 @@ def test_snapshot_image_downsamples_rgb_and_scales_depth():
 
 
 def test_state_variant_is_privileged_and_sized():
-    env = make_variant_env("state")
+    env = make_variant_env("state", TaskConfig(setpoint_error=False))
     assert env.observation_space.shape == (StateObservation.SIZE,)
     trace = np.stack(_rollout(env, seed=1))
     assert trace.shape[1] == StateObservation.SIZE and np.all(np.isfinite(trace))
     static = slice(7, 7 + 3 + 1 + 6 + 8)  # extents, mass, gripper, e
     assert np.ptp(trace[:, static], axis=0).max() == 0
-    # Lengths in decimetres, as every other variant's p_t: the displacement, gap and TCP height, and the velocity as
-    # the displacement's change per control step.
+    # As every other variant's p_t: the displacement on its log scale, gap and TCP height in decimetres, and the
+    # velocity as the (transformed) displacement's change per control step.
     inner = env.unwrapped
     obs, info = env.reset(seed=1)
     # e where TrainConfig.e_scale scales it (adaptgrasp.learning.context.ScaledContext's e_start)
     assert np.allclose(obs[StateObservation.E_START:StateObservation.E_START + 8], info["e"])
     tcp = inner.data.qpos[inner.handles.arm_qpos[:3]]
-    assert np.allclose(obs[:3], P_SCALE * (inner.data.xpos[inner.handles.target_body] - tcp), atol=1e-5)
+    assert np.allclose(_unsymlog(obs[:3]), inner.data.xpos[inner.handles.target_body] - tcp, atol=1e-5)
     gap = inner.gripper.max_aperture - inner.data.qpos[inner._finger_slice].sum()
     assert np.allclose(obs[25:27], P_SCALE * np.array([gap, tcp[2]]), atol=1e-5)
     after, *_ = env.step(np.array([0.5, 0.0, -0.5, -1.0]))
@@ -174,36 +120,17 @@ def test_state_variant_is_privileged_and_sized():
     env.close()
 
 
-def test_symlog_p_transform_resolves_millimetres_and_leaves_the_rest_of_p_t_linear():
+def test_p_t_resolves_millimetres_on_a_log_scale_and_keeps_the_rest_in_decimetres():
     obs = {"p": np.array([0.001, -0.003, 0.3]), "proprio": np.array([0.02, 0.1, 0.004, 0.0, -0.002])}
-    linear, symlog = execution_state(obs), execution_state(obs, "symlog")
-    assert np.allclose(linear, P_SCALE * np.concatenate([obs["p"], obs["proprio"]]))
+    p_t = execution_state(obs)
     # sign(p) ln(1 + |p| / 5 mm): 1 mm -> 0.182, -3 mm -> -0.470, 30 cm -> 4.111
-    assert np.allclose(symlog[:3], [np.log(1.2), -np.log(1.6), np.log(61.0)], atol=1e-6)
-    assert np.array_equal(symlog[3:], linear[3:])  # gap, height and set-point error stay in decimetres
+    assert np.allclose(p_t[:3], [np.log(1.2), -np.log(1.6), np.log(61.0)], atol=1e-6)
+    assert np.allclose(p_t[3:], P_SCALE * obs["proprio"])  # gap, height and set-point error in decimetres
     assert P_SYMLOG_UNIT == 0.005
     # monotone and odd, so it keeps every ordering and the sign of each axis
     grid = np.linspace(-0.4, 0.4, 801)
-    values = [execution_state({"p": np.array([x, -x, 0.0])}, "symlog") for x in grid]
+    values = [execution_state({"p": np.array([x, -x, 0.0])}) for x in grid]
     assert np.all(np.diff([v[0] for v in values]) > 0) and np.allclose([v[1] for v in values], [-v[0] for v in values])
-    with pytest.raises(ValueError, match=r"p_transform must be one of \['linear', 'symlog'\], got 'cm'"):
-        execution_state(obs, "cm")
-
-
-@pytest.mark.parametrize("variant", ["latent_env", "state"])
-def test_each_variant_feeds_its_displacement_through_the_p_transform(grammar_dir, variant):
-    envs = {t: make_variant_env(variant, TaskConfig(proprioception=True), grammar_dir=str(grammar_dir), p_transform=t)
-            for t in ("linear", "symlog")}
-    start = 32 if variant == "latent_env" else 0
-    obs = {t: env.reset(seed=4)[0] for t, env in envs.items()}
-    p = obs["linear"][start:start + 3] / P_SCALE
-    assert np.allclose(obs["symlog"][start:start + 3], np.sign(p) * np.log1p(np.abs(p) / P_SYMLOG_UNIT), atol=1e-5)
-    rest = np.r_[0:start, start + 3:obs["linear"].size]
-    assert np.array_equal(obs["symlog"][rest], obs["linear"][rest])  # same episode, only the displacement differs
-    for env in envs.values():
-        env.close()
-    with pytest.raises(ValueError, match="p_transform must be one of"):
-        make_variant_env(variant, grammar_dir=str(grammar_dir), p_transform="cm")
 
 
 def test_bad_variant_and_missing_grammar_raise(tmp_path):
@@ -215,48 +142,30 @@ def test_bad_variant_and_missing_grammar_raise(tmp_path):
         make_variant_env("latent", grammar_dir=str(tmp_path))
 
 
-def test_setpoint_error_is_the_default_p_t_and_runs_without_it_are_their_own_arm(grammar_dir):
-    from adaptgrasp.learning.config import TaskOptions, TrainConfig
+def test_training_trains_on_the_task_gym_make_gives(grammar_dir):
+    """One recommended configuration: gym.make's GraspLift-v0 is exactly the task `adaptgrasp train` trains on by
+    default (reward weights, success fill discounted by the learner's gamma, proprioception with set-point error),
+    and an option given to train reaches the task."""
+    import gymnasium as gym
 
-    config = TrainConfig(variant="latent_env")
-    assert config.task.setpoint_error and config.label == "latent_env"
-    assert TrainConfig(variant="latent", task=TaskOptions(setpoint_error=False)).label == "latent (no setpoint_error)"
-    assert TrainConfig.from_dict(config.to_dict()).task.setpoint_error
-    saved_before = TrainConfig.from_dict({"variant": "latent_env", "task": {}})  # written while it defaulted to off
-    assert not saved_before.task.setpoint_error and \
-        saved_before.label == "latent_env (e_scale 1, no setpoint_error, gamma 0.8, undiscounted fill)"
-    with pytest.raises(ValueError, match="setpoint_error needs task.proprioception"):
-        TaskOptions(proprioception=False)
-    assert not TaskOptions(proprioception=False, setpoint_error=False).task_config().proprioception
-    env = make_variant_env("latent_env", config.task.task_config(), grammar_dir=str(grammar_dir))
-    assert env.observation_space.shape == (32 + 8 + 8,)
-    obs, info = env.reset(seed=3)
+    from adaptgrasp.learning.config import TrainConfig
+    from adaptgrasp.learning.variants import variant_task_config
+    from adaptgrasp.sim.rewards import DEFAULT_WEIGHTS
+
+    env = gym.make("adaptgrasp/GraspLift-v0")
+    made = env.unwrapped.config
+    env.close()
+    for variant in ("latent_env", "latent", "visual"):
+        assert variant_task_config(variant, TrainConfig(variant=variant).task_config()) == made
+    assert made.reward_weights == DEFAULT_WEIGHTS and made.fill_discount == TrainConfig().gamma
+    assert made.proprioception and made.setpoint_error
+    other = TrainConfig(gamma=0.95, reward={"touch": 0.0}).task_config()
+    assert other.fill_discount == 0.95 and other.reward_weights == {**DEFAULT_WEIGHTS, "touch": 0.0}
+    observed = make_variant_env("latent_env", TrainConfig().task_config(), grammar_dir=str(grammar_dir))
+    assert observed.observation_space.shape == (32 + 8 + 8,)
+    obs, info = observed.reset(seed=3)
     assert np.allclose(obs[-8:], info["e"])  # e stays last: ScaledContext scales the last 8 entries
-    state = make_variant_env("state", config.task.task_config())
+    state = make_variant_env("state", TrainConfig().task_config())
     assert state.observation_space.shape == (StateObservation.SIZE + 3,) == state.reset(seed=3)[0].shape
-    for e in (env, state):
+    for e in (observed, state):
         e.close()
-
-
-def test_the_fill_discount_follows_gamma_and_older_runs_read_as_undiscounted():
-    from adaptgrasp.learning.config import TaskOptions, TrainConfig
-
-    config = TrainConfig(variant="latent_env")
-    assert (config.gamma, config.task.fill_discount, config.label) == (0.9, 0.9, "latent_env")
-    assert config.task.task_config().reward_weights.fill_discount == 0.9
-    longer = TrainConfig(gamma=0.95)
-    assert longer.task.fill_discount == 0.95 and longer.label == "latent_env (gamma 0.95)"
-    assert TrainConfig(task=TaskOptions(fill_discount=1.0)).label == "latent_env (undiscounted fill)"
-    other = TrainConfig(gamma=0.8, task=TaskOptions(fill_discount=0.5))
-    assert other.label == "latent_env (gamma 0.8, fill_discount 0.5)"
-    assert TrainConfig.from_dict(config.to_dict()) == config
-    saved_12_14 = config.to_dict()  # a config saved before fill_discount existed, when gamma defaulted to 0.8
-    del saved_12_14["task"]["fill_discount"]
-    saved_12_14["gamma"] = 0.8
-    before = TrainConfig.from_dict(saved_12_14)
-    assert (before.gamma, before.task.fill_discount) == (0.8, 1.0)
-    assert before.label == "latent_env (gamma 0.8, undiscounted fill)"
-    assert TaskOptions().task_config().reward_weights.fill_discount == 1.0  # on its own: the env's default reward
-    for bad in (0, 1.2, "0.9"):
-        with pytest.raises(ValueError, match=r"task.fill_discount must lie in \(0, 1\]"):
-            TaskOptions(fill_discount=bad)

@@ -115,7 +115,8 @@ def main() -> None:
     settings = [("split_entropy_sac_held_target_mlp", split_entropy_model, split_entropy, 1, args.updates),
                 ("split_entropy_sac_held_target_mlp", split_entropy_model, split_entropy, 2, args.updates)]
     if not args.no_visual:
-        settings.append(("snapshot_sac_visual", _visual_model, visual, 2, max(1, args.updates // 8)))
+        # the visual learner runs the one update of learning.split_entropy, whose `frozen` is the one to switch
+        settings.append(("snapshot_sac_visual", _visual_model, split_entropy, 2, max(1, args.updates // 8)))
     rows = [compare(name, build, module, threads, args.repeats, updates, args.check_updates)
             for name, build, module, threads, updates in settings]
     print(json.dumps({"machine": machine(), "batch_size": 256, "net_arch": [256, 256], "repeats": args.repeats,

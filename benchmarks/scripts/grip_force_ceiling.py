@@ -20,7 +20,8 @@ import time
 from adaptgrasp.sim.bench import machine
 from adaptgrasp.sim.demo import CONTROLLERS, HARD_CORNER
 from adaptgrasp.sim.grippers import GripperRanges
-from adaptgrasp.sim.scripted import ScriptedController, run_episodes, summarize
+from adaptgrasp.sim.episodes import summarize
+from adaptgrasp.sim.scripted import ScriptedController, run_episodes
 from adaptgrasp.sim.task import GraspLiftEnv
 
 SEED = 5_000_000

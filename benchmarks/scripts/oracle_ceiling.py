@@ -70,7 +70,7 @@ def main() -> None:
     if unknown:
         parser.error(f"--only {unknown}: the study's [[eval]] names are {sorted(specs)}")
     default = EvalSpec()
-    task_config = TrainConfig().task.task_config()
+    task_config = TrainConfig().task_config()
     entries = []
     for name, (spec, folder) in specs.items():
         if args.only and name not in args.only:

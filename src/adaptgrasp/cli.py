@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 from dataclasses import dataclass, field
@@ -164,27 +163,16 @@ class Grammar:
     options: tyro.conf.OmitArgPrefixes[GrammarFit] = field(default_factory=GrammarFit)
 
 
-def _unresolved_train_config() -> TrainConfig:
-    """The command line's default TrainConfig with e_scale and task.fill_discount left unset: tyro takes its defaults
-    from this instance, and a resolved e_scale (latent_env's 0.25) would be refused by `--variant latent|visual|state`,
-    a resolved fill_discount (0.9) would stay 0.9 under `--gamma 0.95`. Unset, the variant and the gamma given on the
-    command line pick their own defaults when tyro builds the config."""
-    config = TrainConfig()
-    object.__setattr__(config, "e_scale", None)
-    object.__setattr__(config, "task", dataclasses.replace(config.task, fill_discount=None))
-    return config
-
-
 @dataclass
 class Train:
-    """Soft Actor-Critic on one observation variant (`--variant latent_env|latent|visual|state`): progress bar,
-    TensorBoard (SB3 scalar names + eval/*), episodes.csv, atomic checkpoints with the replay buffer, --resume."""
+    """Soft Actor-Critic on one observation variant, on the recommended configuration unless told otherwise: progress
+    bar, TensorBoard (SB3 scalar names + eval/*), episodes.csv, atomic checkpoints with the replay buffer, --resume."""
 
     out: str
     """Run folder (a new one; an existing run is continued only with --resume)."""
-    config: tyro.conf.OmitArgPrefixes[TrainConfig] = field(default_factory=_unresolved_train_config)
+    config: Annotated[TrainConfig, tyro.conf.arg(name="")] = field(default_factory=TrainConfig)
     resume: bool = False
-    """Continue the run in --out from its latest checkpoint (same options required)."""
+    """Continue the run in --out from its latest checkpoint (same options required; --total-steps may grow)."""
     threads: int = 2
     """Torch threads of the learner: 2 uses both cores of a 2-core machine; 1 when two runs share them."""
 
@@ -260,24 +248,20 @@ class Report:
 
 @dataclass
 class Reproduce:
-    """The main job: build what is missing (grammar artifacts), train every variant over several seeds, write the
-    report. Resumes where it stopped. Presets: smoke (minutes), default (latent_env and latent x 3 seeds, < 3 h on 2 CPU
-    cores), targets (latent_env x 3 seeds at 300k under the x1.25 grip with the stacked reward terms, the
-    learning-rate decay from 100k and the grip's own entropy target -3, ~2.3 h), targets-x1 (the benchmark as
-    specified, grip x1: the reward terms with the approach penalties tripled and a penalty on lifting faster than 0.3
-    of full speed, p_t on a log scale, the decay, and entropy targets of their own for the held and the free states,
-    ~1.5 h with --parallel 3), paper."""
+    """The main job: build what is missing (grammar artifacts), train every variant of a preset over its seeds, write
+    the report; resumes where it stopped. Presets: smoke (every stage in minutes), default (latent_env and latent x 3
+    seeds at 300k steps on the recommended configuration), paper (the paper's budgets, one seed each)."""
 
-    preset: Literal["smoke", "default", "targets", "targets-x1", "paper"] = "default"
+    preset: Literal["smoke", "default", "paper"] = "default"
     out: str | None = None
     """Root folder (default outputs/reproduce_<preset>): grammar/, runs/<variant>_seed<k>/, report/."""
     variants: tuple[str, ...] = ()
     """Only these variants (default: the preset's)."""
     seeds: tuple[int, ...] = ()
     """Only these seeds (default: the preset's)."""
-    parallel: int = 2
-    """Training runs at a time, one torch thread each (1: one after another with 2 threads); each writes
-    runs/<name>.log."""
+    parallel: int = 3
+    """Training runs at a time, the cores shared out as torch threads (1: one after another with 2 threads); each
+    writes runs/<name>.log."""
 
 
 Command = Union[
@@ -311,9 +295,14 @@ def _parse_physics(pairs: list[str]) -> dict[str, float]:
 
 def _scripted(cmd: Scripted) -> int:
     from adaptgrasp.sim import physics as phys
+    from adaptgrasp.sim.episodes import summarize
     from adaptgrasp.sim.grippers import held_out_ids
     from adaptgrasp.sim.objects import TRAIN_FAMILIES
-    from adaptgrasp.sim.scripted import ScriptedController, ScriptedSettings, run_episodes, summarize
+    from adaptgrasp.sim.scripted import (
+        ScriptedController,
+        ScriptedSettings,
+        run_episodes,
+    )
     from adaptgrasp.sim.task import GraspLiftEnv
 
     if cmd.episodes < 1:
@@ -350,7 +339,11 @@ def _scripted(cmd: Scripted) -> int:
 def _data(cmd: Data) -> int:
     what = cmd.what
     if isinstance(what, DataObjects):
-        from adaptgrasp.sim.objects import HELD_OUT_FAMILIES, TRAIN_FAMILIES, generate_target_set
+        from adaptgrasp.sim.objects import (
+            HELD_OUT_FAMILIES,
+            TRAIN_FAMILIES,
+            generate_target_set,
+        )
 
         if what.n < 1:
             raise ValueError(f"--n must be >= 1, got {what.n}")
@@ -389,10 +382,10 @@ def _bench(cmd: Bench) -> int:
     if what.out:
         from pathlib import Path
 
-        from adaptgrasp.sim.demo import write_json
+        from adaptgrasp.files import write_json
 
         Path(what.out).parent.mkdir(parents=True, exist_ok=True)
-        write_json(Path(what.out), result)
+        write_json(Path(what.out), result, indent=2)
     print(text if what.json else "\n".join(f"{k}: {v}" for k, v in result.items() if not isinstance(v, dict)))
     return 0
 
@@ -424,7 +417,7 @@ def _train(cmd: Train) -> int:
     summary = train(cmd.out, cmd.config, resume=cmd.resume, threads=cmd.threads)
     e = summary["final_eval"]
     print(f"{summary['variant']} seed {summary['seed']}: {summary['steps']} steps; final evaluation over "
-          f"{e['episodes']} held-out seeds: success {e['success_once']:.3f}, mean reward {e['mean_reward']:.2f}")
+          f"{e['episodes']} held-out seeds: success {e['success_rate']:.3f}, mean return {e['mean_return']:.2f}")
     print(f"logs in {cmd.out} (episodes.csv, eval.csv, tensorboard/); policy in {cmd.out}/final/model.zip")
     return 0
 
@@ -526,13 +519,12 @@ def main(argv: list[str] | None = None) -> int:
     handlers = {Demo: _demo, Scripted: _scripted, Data: _data, Bench: _bench, Grammar: _grammar, Train: _train,
                 Eval: _eval, Robustness: _robustness, Compare: _compare, Study: _study,
                 Report: _report, Reproduce: _reproduce}
-    try:  # configuration dataclasses validate themselves while tyro builds them; tyro prints those errors, exits 2
+    try:  # configuration dataclasses validate themselves while tyro builds them, before any work
         cmd = tyro.cli(Command, args=argv, prog="adaptgrasp", description=__doc__,
                        config=(tyro.conf.OmitSubcommandPrefixes,))
-    except SystemExit as exit:
-        return int(exit.code or 0)
-    try:
         return handlers[type(cmd)](cmd)
+    except SystemExit as exit:  # tyro's own usage errors and --help
+        return int(exit.code or 0)
     except ValueError as error:  # bad input: a clear message, no traceback
         print(f"adaptgrasp: error: {error}", file=sys.stderr)
         return 2

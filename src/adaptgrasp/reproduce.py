@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
-from adaptgrasp.learning.config import VARIANTS, TaskOptions, TrainConfig
+from adaptgrasp.files import write_json
+from adaptgrasp.learning.config import VARIANTS, TrainConfig
 
 
 @dataclass(frozen=True)
@@ -32,14 +33,6 @@ class Preset:
     description: str
     log_every: int = 1000
     """The report's logging interval in steps (the paper's tables and figures: 1000)."""
-    variant_train: dict = field(default_factory=dict)
-    """Per-variant TrainConfig overrides on top of `train`, for options that exist for one variant only."""
-
-    def __post_init__(self):
-        # a misspelt variant here would silently train that variant without its overrides
-        unknown = set(self.variant_train) - set(VARIANTS)
-        if unknown:
-            raise ValueError(f"Preset.variant_train: unknown variant(s) {sorted(unknown)}; accepted: {list(VARIANTS)}")
 
 
 PRESETS = {
@@ -56,56 +49,11 @@ PRESETS = {
     ),
     "default": Preset(
         variants=("latent_env", "latent"), seeds=(0, 1, 2),
-        steps={"latent_env": 100_000, "latent": 100_000, "visual": 100_000, "state": 100_000},
+        steps={v: 300_000 for v in VARIANTS},
         train={}, grammar=None,
-        description="latent_env and latent x 3 seeds at 100k steps each, two runs side by side (~33 min a pair at "
-                    "the measured ~51 steps/s each, ~1.7 h for the six, plus ~26 min for the grammar fit when it is "
-                    "missing: ~2.1 h here, estimated; one call measured 58 min on a newer AMD EPYC); visual only "
-                    "on request (--variants visual): its CNN makes an update ~11x dearer (238 ms with SnapshotSAC), "
-                    "~3.5 h for 100k steps on this CPU (estimated)",
-    ),
-    "targets": Preset(
-        variants=("latent_env",), seeds=(0, 1, 2),
-        steps={v: 300_000 for v in VARIANTS},
-        train={"task": TaskOptions(grip_force_scale=1.25, grasp_precision_reward=2.0, touch_penalty=0.5,
-                                   closing_descent_penalty=1.0),
-               "learning_rate_final": 3e-5, "lr_decay_from": 100_000, "grip_target_entropy": -3.0},
-        grammar=None,
-        description="the arm nearest issue 4's targets (benchmarks/results/"
-                    "learning_grip_entropy_stacked_lr_grip_force_125_300k.json): sustained 0.95 with W 50k on 3/3 "
-                    "seeds (median 110k steps), training success over the last 100k 0.979-0.982 (mean 0.980). "
-                    "latent_env x 3 seeds at 300k under the grip-force what-if x1.25 with --grasp-precision-reward 2 "
-                    "--touch-penalty 0.5 --closing-descent-penalty 1.0, the learning rate decayed linearly from 3e-4 "
-                    "at 100k to 3e-5 at 300k and the grip's own entropy target (--grip-target-entropy -3); x1.25 "
-                    "changes the benchmark (a SPEC decision). ~2.3 h on the AMD EPYC: 79 min measured for a pair "
-                    "side by side without the grip target (63 steps/s each), 106 min for three side by side with it "
-                    "(~47 steps/s each), plus ~20 min for the grammar fit when it is missing",
-    ),
-    "targets-x1": Preset(
-        variants=("latent_env",), seeds=(0, 1, 2),
-        steps={v: 300_000 for v in VARIANTS},
-        train={"task": TaskOptions(grasp_precision_reward=2.0, touch_penalty=1.5, closing_descent_penalty=3.0,
-                                   lift_speed_penalty=3.0, lift_speed_free=0.3),
-               "learning_rate_final": 3e-5, "lr_decay_from": 100_000, "p_transform": "symlog",
-               "held_target_entropy": -3.0, "target_entropy_final": -3.0, "target_entropy_from": 100_000},
-        grammar=None,
-        description="the arm nearest issue 4's targets on the benchmark as specified (grip x1; benchmarks/results/"
-                    "learning_lift_speed_penalty_x1_seeds_3_to_5_300k.json, six seeds): sustained 0.95 with W 50k "
-                    "on 6/6 seeds (median 117.5k), training success over the last 100k 0.977-0.984 (mean 0.9812, "
-                    "4 of 6 seeds at 0.98). latent_env x 3 seeds at 300k with --grasp-precision-reward 2 "
-                    "--touch-penalty 1.5 --closing-descent-penalty 3.0 --lift-speed-penalty 3 --lift-speed-free 0.3 "
-                    "(a lift faster than 0.3 of full speed pays while the object is held), p_t on a log scale "
-                    "(--p-transform symlog), the learning rate decayed linearly from 3e-4 at 100k to 3e-5 at 300k, "
-                    "the held states' own entropy target (--held-target-entropy -3) and the free states' falling "
-                    "from -1 to -3 per dimension over 100k-300k. On the AMD EPYC ~1.5 h with --parallel 3 (~90 min "
-                    "measured for three side by side), ~2.9 h with the default two (estimated: a pair at ~50 steps/s "
-                    "each, then one alone at ~70), plus ~20 min for the grammar fit when it is missing. --variants "
-                    "latent visual train the other variants with the same settings, visual with DrQ's random shift "
-                    "of its snapshots (--image-shift 4), its encoder's own augmentation, and its update on batches "
-                    "of 64 episodes x 4 transitions (--snapshot-group 4): ~3x faster, and at 300k level with latent "
-                    "over three seeds (benchmarks/results/learning_visual_snapshot_group4_300k_three_seeds.json; ~3 h "
-                    "per pair of visual seeds side by side, estimated from the measured 28-32 steps/s each)",
-        variant_train={"visual": {"image_shift": 4, "snapshot_group": 4}},
+        description="the paper's comparison on the recommended configuration: latent_env and latent x 3 seeds at "
+                    "300k steps each (--variants visual adds the one-shot visual variant, whose CNN makes each "
+                    "update several times dearer)",
     ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
@@ -145,7 +93,7 @@ def plan(preset: str, out=None, variants=None, seeds=None) -> dict:
     for variant in variants:
         for seed in seeds:
             config = TrainConfig(variant=variant, seed=seed, total_steps=p.steps[variant], grammar=str(grammar),
-                                 **{**p.train, **p.variant_train.get(variant, {})})
+                                 **p.train)
             runs.append((root / "runs" / f"{variant}_seed{seed}", config))
     return {"root": root, "grammar": grammar, "fit": _fit_config(p.grammar), "runs": runs}
 
@@ -246,7 +194,7 @@ def _train_parallel(jobs: list[tuple[Path, TrainConfig]], parallel: int, progres
 
 
 def reproduce(preset: str = "default", out=None, variants=None, seeds=None, progress: bool = True,
-              parallel: int = 2) -> dict:
+              parallel: int = 3) -> dict:
     """Run a preset end to end; `parallel` training runs at a time (1: one after another, 2 torch threads)."""
     from adaptgrasp.evaluation.report import report
     from adaptgrasp.grammar.train import fit
@@ -258,9 +206,8 @@ def reproduce(preset: str = "default", out=None, variants=None, seeds=None, prog
     _check_saved_runs(work["runs"], preset)
     root: Path = work["root"]
     root.mkdir(parents=True, exist_ok=True)
-    (root / "preset.json").write_text(json.dumps(
-        {"preset": preset, **dataclasses.asdict(PRESETS[preset]),
-         "runs": [str(r.relative_to(root)) for r, _ in work["runs"]]}, indent=1, default=list))
+    write_json(root / "preset.json", {"preset": preset, **dataclasses.asdict(PRESETS[preset]),
+                                      "runs": [str(r.relative_to(root)) for r, _ in work["runs"]]})
     if any(c.variant in ("latent", "latent_env") for _, c in work["runs"]):
         if not all((work["grammar"] / "artifacts" / v / "hash.txt").exists() for v in ("latent", "latent_env")):
             fit(work["grammar"], work["fit"], progress=progress)

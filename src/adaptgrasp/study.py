@@ -135,7 +135,7 @@ def load_study(path, out=None) -> dict:
 def _pinned_run(entry: str) -> tuple[Path, int | None]:
     """A study `runs` entry, FOLDER or FOLDER@STEP, as (folder, step), checked: the folder holds a run and, with a
     step, its policy at that step."""
-    from adaptgrasp.learning.train import model_at
+    from adaptgrasp.learning.runs import model_at
 
     entry = str(entry)
     folder, at, step_text = entry.rpartition("@") if "@" in entry and not Path(entry, "config.json").exists() \
@@ -200,7 +200,7 @@ def stale_evaluations(jobs: list[Job]) -> list[str]:
     """The finished evaluations made of another policy than the one they name (their run's newest, or the pinned
     step), or of a run this study trains on: one line each. Evaluations written before summaries recorded
     policy_step (2026-12-17) cannot be checked."""
-    from adaptgrasp.learning.train import newest_policy_step
+    from adaptgrasp.learning.runs import newest_policy_step
 
     training = {job.out: job.config.total_steps for job in jobs if job.kind == "train" and not job.done()}
     newest = functools.cache(newest_policy_step)  # one read of each run's model, however many evaluations it has

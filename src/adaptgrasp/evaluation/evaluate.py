@@ -23,13 +23,13 @@ import dataclasses
 import itertools
 import json
 import math
-import os
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from adaptgrasp.files import write_atomic, write_json
 from adaptgrasp.metrics import bootstrap_ci
 from adaptgrasp.sim.physics import PARAM_NAMES
 
@@ -203,17 +203,14 @@ def _camera(info: dict) -> dict | None:
             "resolution": int(height)}
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 STALLED_STEPS = 10
-STALL_TOLERANCE = 0.02
+STALL_TOLERANCE = 0.05
 """A failed episode ended stalled when none of its last STALLED_STEPS observations differs from the final one by more
-than this in any entry (policy-input units: 0.02 of p_t is 2 mm). Measured on the 300k latent_env policy: stalled
-failures (a held object pressed onto the table until time ran out) move 0.0004-0.014, moving episodes 0.7-1.5."""
+than this in any entry, in policy-input units (p_t's displacement is symlog'd: 0.05 is 0.75 mm at 1 cm from the
+object and 5 mm at 10 cm; its other entries are in decimetres, 0.05 is 5 mm). Measured on the 300k latent_env
+policy with p_t in decimetres: stalled failures (a held object pressed onto the table until time ran out) moved
+0.0004-0.014, moving episodes 0.7-1.5; a gripper left still beside an object it never touches reads up to 0.023
+(the object settling by 0.3 mm, seen 1 cm away)."""
 
 
 def _tail_motion(observations: list) -> float:
@@ -229,35 +226,32 @@ def _tail_motion(observations: list) -> float:
 
 
 def run_episodes(policy, env, spec: EvalSpec, progress: bool = False) -> list[dict]:
-    """Every cell's episodes with the deterministic policy; one record per episode."""
+    """Every cell's episodes with the deterministic policy (through `sim.episodes.run_episode`); one record per
+    episode."""
     from tqdm import tqdm
+
+    from adaptgrasp.sim.episodes import ModelPolicy, run_episode
 
     cells = spec.cells()
     records = []
+    agent = ModelPolicy(policy)
     bar = tqdm(total=len(cells) * spec.episodes, disable=not progress, desc="eval", unit="ep")
     for c, forced in enumerate(cells):
         for i in range(spec.episodes):
-            seed = spec.seed + i
-            obs, info = env.reset(seed=seed, options={"physics": forced} if forced else None)
-            first = info
-            saturated = [name for name, flag in env.unwrapped.e_saturated.items() if flag]
-            total, length, done = 0.0, 0, False
-            seen = deque([obs], maxlen=STALLED_STEPS + 1)  # only the tail is judged
-            while not done:
-                action, _ = policy.predict(obs, deterministic=True)
-                obs, reward, terminated, truncated, info = env.step(action)
-                total += float(reward)
-                length += 1
-                done = terminated or truncated
-                seen.append(obs)
+            seen = deque(maxlen=STALLED_STEPS + 1)  # only the tail is judged
+
+            def keep(obs, action, next_obs, *_):
+                if not seen:
+                    seen.append(obs)  # the reset's observation
+                seen.append(next_obs)
+
+            record, first = run_episode(env, agent, spec.seed + i, {"physics": forced} if forced else None, keep)
             records.append({
-                "cell": c, "cell_physics": forced, "seed": seed, "success": bool(info["success"]),
-                "return": round(total, 4), "length": length, "failure": info["failure"] or "none",
-                "tail_motion": round(_tail_motion(list(seen)), 6),
-                "physics": first["physics"], "e": [round(float(v), 5) for v in first["e_true"]],
+                "cell": c, "cell_physics": forced, **record, "tail_motion": round(_tail_motion(list(seen)), 6),
+                "e": [round(float(v), 5) for v in first["e_true"]],
                 "e_observed": [round(float(v), 5) for v in first["e"]],
-                "e_saturated": saturated, "object_id": first["object_id"],
-                "gripper_id": int(first["gripper_id"]), "camera": _camera(first),
+                "e_saturated": [name for name, flag in env.unwrapped.e_saturated.items() if flag],
+                "camera": _camera(first),
             })
             bar.update()
     bar.close()
@@ -299,28 +293,25 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
     """Evaluate a training run's policy at `step` (default its newest; learning.train.load_policy) under `spec`;
     writes out_dir/episodes.jsonl and out_dir/summary.json (an existing non-empty out_dir is refused: results are
     never overwritten). The summary's policy_step says which policy that was, pinned_step whether one was asked for."""
-    from adaptgrasp.learning.config import TrainConfig
-    from adaptgrasp.learning.train import load_policy, model_at
-    from adaptgrasp.learning.variants import ContextShift, make_variant_env
+    from adaptgrasp.learning.runs import load_policy, model_at, read_config
+    from adaptgrasp.learning.variants import (
+        ContextShift,
+        make_variant_env,
+        run_env_kwargs,
+    )
 
     run, out = Path(run_dir), Path(out_dir)
-    config_path = run / "config.json"
-    if not config_path.exists():
-        raise ValueError(f"{run} is not a training run folder (no config.json)")
+    config = read_config(run)
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"{out} already holds results; choose another --out")
-    config = TrainConfig.from_dict(json.loads(config_path.read_text()))
-    base = config.task.task_config()
+    base = config.task_config()
     spec.cells()  # argument errors now, before loading anything
     model_at(run, step)  # a missing step too
-    task_config = base.replace(**spec.task_overrides(base))
-    grammar = None if config.variant in ("state", "visual") else config.grammar
     import torch
 
     torch.set_num_threads(1)  # one observation at a time: more threads only contend with parallel evaluations
     policy = load_policy(run, step)
-    env = make_variant_env(config.variant, task_config, grammar, encoder=config.encoder_artifact,
-                           e_observed=config.e_observed, p_transform=config.p_transform,
+    env = make_variant_env(**run_env_kwargs(config, base.replace(**spec.task_overrides(base))),
                            inner=lambda e: ContextShift(e, spec.e_noise, spec.e_mode, spec.seed,
                                                         parse_physics(spec.e_claim)[0]))
     try:
@@ -331,8 +322,8 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
                "policy_step": int(policy.num_timesteps), "pinned_step": step, "train_config": config.to_dict(),
                **summarize(records, spec)}
     out.mkdir(parents=True, exist_ok=True)
-    _write_atomic(out / "episodes.jsonl", "".join(json.dumps(r) + "\n" for r in records))
-    _write_atomic(out / "summary.json", json.dumps(summary, indent=1))
+    write_atomic(out / "episodes.jsonl", "".join(json.dumps(r) + "\n" for r in records))
+    write_json(out / "summary.json", summary)
     return summary
 
 

@@ -17,8 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
+from adaptgrasp.files import write_atomic, write_json
 from adaptgrasp.learning.config import TrainConfig, label_rank
-from adaptgrasp.metrics import bootstrap_ci, first_crossing, rolling_success, smooth, time_to_threshold
+from adaptgrasp.metrics import (
+    bootstrap_ci,
+    first_crossing,
+    rolling_success,
+    smooth,
+    time_to_threshold,
+)
 
 VARIANT_TITLES = {"latent_env": "Latent+Env", "latent": "Latent-only", "visual": "One-shot visual",
                   "state": "State (privileged)"}
@@ -108,7 +115,7 @@ def run_summary(run, window: int = 100, log_every: int = 1000, max_steps: int | 
 
 def _last_step(run: Path, episodes) -> float:
     """Steps actually trained: the latest checkpoint's step when present, else the last episode's end."""
-    from adaptgrasp.learning.train import latest_checkpoint
+    from adaptgrasp.learning.runs import latest_checkpoint
 
     checkpoint = latest_checkpoint(run)
     if checkpoint is not None:
@@ -178,7 +185,7 @@ def report(run_dirs, out_dir, window: int = 100, log_every: int = 1000, max_step
     result = {"window_episodes": window, "log_every_steps": log_every, "tau": 0.95, "max_steps": max_steps,
               "variants": table,
               "runs": [s["row"] for v in variants for s in per_variant[v]]}
-    (out / "summary.json").write_text(json.dumps(result, indent=1))
+    write_json(out / "summary.json", result)
 
     header = ["variant", "seeds", *COLUMNS]
     with (out / "summary.csv").open("w", newline="") as f:
@@ -194,7 +201,7 @@ def report(run_dirs, out_dir, window: int = 100, log_every: int = 1000, max_step
               "[bootstrap 95 % interval]; N_first_0.95: first logged step with S >= 0.95; N_0.95_W: sustained "
               "time-to-threshold (Eq. time_to_threshold) with sustain window W; R_final: mean return of the last "
               f"{window} episodes.\n")
-    (out / "summary.md").write_text("\n".join(lines) + "\n" + legend)
+    write_atomic(out / "summary.md", "\n".join(lines) + "\n" + legend)
     _figure(per_variant, variants, out)
     return result
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from adaptgrasp.evaluation.evaluate import EvalSpec, read_records
+from adaptgrasp.files import write_atomic, write_json
 from adaptgrasp.learning.config import TrainConfig, label_rank
 from adaptgrasp.metrics import bootstrap_ci
 from adaptgrasp.sim.physics import PARAM_NAMES
@@ -44,18 +45,13 @@ def load_eval(folder) -> dict:
 
 def _label(summary: dict) -> str:
     """The evaluated run's arm (TrainConfig.label): from the run's config.json when that folder is here, else from
-    the config the evaluation stored, so a label rule added later applies to old evaluations too. Evaluations
-    written before they stored the config kept only a label, made while setpoint_error defaulted to off; those
-    written before labels existed evaluated a run from before e_scale existed (latent_env: 'latent_env (e_scale 1,
-    no setpoint_error)')."""
+    the training config the evaluation stored, so a label rule added later applies to older evaluations too."""
     config = Path(summary.get("run", "")) / "config.json"
     if summary.get("run") and config.is_file():
         return TrainConfig.from_dict(json.loads(config.read_text())).label
-    if "train_config" in summary:
-        return TrainConfig.from_dict(summary["train_config"]).label
-    if summary.get("label"):
-        return _label_before_defaults(summary["label"])
-    return TrainConfig.from_dict({"variant": summary["variant"]}).label
+    if "train_config" not in summary:
+        raise ValueError(f"evaluation of {summary.get('run')!r} stores no training config: it predates this version")
+    return TrainConfig.from_dict(summary["train_config"]).label
 
 
 def _at_step(summary: dict) -> str:
@@ -65,18 +61,6 @@ def _at_step(summary: dict) -> str:
     if step is None:
         return ""
     return f" @{step // 1000}k" if step % 1000 == 0 else f" @{step}"
-
-
-def _label_before_defaults(label: str) -> str:
-    """A label stored by an evaluation that predates stored train configs (before 2026-12-14), in today's terms:
-    setpoint_error was off by default then (its '(setpoint_error)' option is now the default, its absence reads
-    'no setpoint_error'), and every run had gamma 0.8 and the undiscounted success fill."""
-    variant, _, rest = label.partition(" (")
-    options = [o for o in rest.rstrip(")").split(", ") if o] if rest else []
-    options = [o for o in options if o != "setpoint_error"] if "setpoint_error" in options \
-        else options + ["no setpoint_error"]
-    options += ["gamma 0.8", "undiscounted fill"]
-    return variant + f" ({', '.join(options)})"
 
 
 def _spec_key(spec: dict) -> str:
@@ -280,10 +264,10 @@ def robustness(eval_dirs, out_dir) -> dict:
     failure_png = _failure_figure(per_variant, out)
     result = {"evaluations": [str(e["folder"]) for e in evals], "sections": sections, "failure_modes": failure,
               "failure_figure": failure_png}
-    (out / "robustness.json").write_text(json.dumps(result, indent=1))
+    write_json(out / "robustness.json", result)
     markdown = _markdown(sections, failure)
-    (out / "robustness.md").write_text(markdown)
-    (out / "robustness.html").write_text(_html(markdown, [failure_png, *figures]))
+    write_atomic(out / "robustness.md", markdown)
+    write_atomic(out / "robustness.html", _html(markdown, [failure_png, *figures]))
     for stale in earlier - {failure_png, *figures}:  # an earlier call's figures this page no longer shows
         (out / stale).unlink(missing_ok=True)
     return result

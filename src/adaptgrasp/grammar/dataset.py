@@ -13,15 +13,20 @@ import dataclasses
 import hashlib
 import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from adaptgrasp.checks import require_ints
+from adaptgrasp.files import close_set, open_set, write_atomic
 from adaptgrasp.grammar.voxels import (
-    DEFAULT_FILL, EmptyObservationError, VoxelGrid, perceived_centre, perceived_voxels, privileged_voxels,
+    DEFAULT_FILL,
+    EmptyObservationError,
+    VoxelGrid,
+    perceived_centre,
+    perceived_voxels,
+    privileged_voxels,
 )
 
 FORMAT_VERSION = 1
@@ -94,9 +99,8 @@ def sample_episode(env, info: dict, config: DatasetConfig) -> dict:
 
 
 def _write_shard(path: Path, samples: list[dict], skipped: int) -> None:
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(
-        tmp,
+    write_atomic(path, lambda f: np.savez_compressed(
+        f,
         skipped=np.array(skipped),
         perceived=np.packbits(np.stack([s["perceived"] for s in samples]), axis=-1),
         full=np.packbits(np.stack([s["full"] for s in samples]), axis=-1),
@@ -105,8 +109,7 @@ def _write_shard(path: Path, samples: list[dict], skipped: int) -> None:
         q=np.stack([s["q"] for s in samples]),
         e=np.stack([s["e"] for s in samples]),
         object_id=np.array([s["object_id"] for s in samples]),
-    )
-    os.replace(tmp, path)
+    ), "wb")
 
 
 def build_split(out_dir, split: str, config: DatasetConfig = DatasetConfig(), progress: bool = True) -> dict:
@@ -119,17 +122,9 @@ def build_split(out_dir, split: str, config: DatasetConfig = DatasetConfig(), pr
     n = config.episodes if split == "train" else config.held_out_episodes
     folder = Path(out_dir) / split
     header = {"split": split, "samples": n, "config": config.to_dict()}
-    manifest_path = folder / "manifest.json"
-    if manifest_path.exists():
-        manifest = json.loads(manifest_path.read_text())
-        if {k: manifest.get(k) for k in header} == header:
-            return manifest
-        raise ValueError(f"{folder} holds a different dataset; choose another output folder")
-    folder.mkdir(parents=True, exist_ok=True)
-    header_path = folder / "header.json"
-    if header_path.exists() and json.loads(header_path.read_text()) != header:
-        raise ValueError(f"{folder} holds shards of a different dataset; choose another output folder")
-    header_path.write_text(json.dumps(header, indent=1))
+    existing = open_set(folder, header, "dataset")
+    if existing is not None:
+        return existing
 
     env = GraspLiftEnv(**env_kwargs)
     shards, skipped, episode = [], 0, 0
@@ -161,11 +156,7 @@ def build_split(out_dir, split: str, config: DatasetConfig = DatasetConfig(), pr
         shards.append(path.name)
     bar.close()
     env.close()
-    manifest = {**header, "shards": shards, "skipped_hidden_targets": skipped}
-    tmp = manifest_path.with_name("manifest.json.tmp")
-    tmp.write_text(json.dumps(manifest, indent=1))
-    os.replace(tmp, manifest_path)  # last: its presence marks a complete split
-    return manifest
+    return close_set(folder, {**header, "shards": shards, "skipped_hidden_targets": skipped})
 
 
 def load_split(out_dir, split: str) -> dict[str, np.ndarray]:

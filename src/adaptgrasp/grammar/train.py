@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -20,8 +19,21 @@ import numpy as np
 import torch
 
 from adaptgrasp.checks import require_ints
-from adaptgrasp.grammar.autoencoders import LATENT_SIZES, AutoencoderConfig, VoxelAutoencoder, iou, reconstruction_loss
-from adaptgrasp.grammar.dataset import SPLITS, DatasetConfig, build_split, content_hash, load_split
+from adaptgrasp.files import write_atomic, write_json
+from adaptgrasp.grammar.autoencoders import (
+    LATENT_SIZES,
+    AutoencoderConfig,
+    VoxelAutoencoder,
+    iou,
+    reconstruction_loss,
+)
+from adaptgrasp.grammar.dataset import (
+    SPLITS,
+    DatasetConfig,
+    build_split,
+    content_hash,
+    load_split,
+)
 from adaptgrasp.grammar.encoder import GrammarEncoder, gripper_inputs, target_side
 from adaptgrasp.grammar.fusion import FusionAutoencoder, FusionConfig, ae3_loss
 from adaptgrasp.grammar.mutual_info import MIRegularizer
@@ -78,9 +90,7 @@ class FitConfig:
 
 
 def _save_atomic(obj, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    write_atomic(path, lambda f: torch.save(obj, f), "wb")
 
 
 class _Run:
@@ -166,6 +176,16 @@ def _held_out_iou(model: VoxelAutoencoder, inputs, targets, sides) -> float:
     return float(torch.cat(scores).mean())
 
 
+def mean_shape_iou(train_targets: np.ndarray, held_targets: np.ndarray) -> float:
+    """The baseline a target autoencoder must beat: the IoU of one shape for every held-out target, the voxels
+    occupied in at least half of the training targets."""
+    mean_shape = torch.from_numpy(train_targets.astype(np.float32).mean(0) >= 0.5)
+    held = torch.from_numpy(held_targets > 0.5)
+    intersection = (held & mean_shape).flatten(1).sum(1).float()
+    union = (held | mean_shape).flatten(1).sum(1).float()
+    return float(torch.where(union > 0, intersection / union.clamp(min=1.0), torch.ones_like(union)).mean())
+
+
 @torch.no_grad()
 def _codes(model: VoxelAutoencoder, inputs, sides) -> torch.Tensor:
     model.eval()
@@ -198,10 +218,12 @@ def _held_out_infonce(fusion: FusionAutoencoder, train: dict, held: dict, config
 
 
 def _reconstruction_errors(fusion: FusionAutoencoder, held: dict) -> dict:
-    """e RMSE and mean orientation error (degrees) of a fusion model's reconstructions of held-out samples."""
+    """e RMSE and mean orientation error (degrees) of a fusion model's reconstructions of held-out samples, and the
+    e RMSE of predicting e = 0 (the baseline: ~0.58 for e uniform in [-1, 1])."""
     with torch.no_grad():
         _, _, out = fusion(held["z_T"], held["z_G"], held["q"], held["e"])
     return {"e_rmse": float(torch.sqrt(((out["e"] - held["e"]) ** 2).mean())),
+            "e_rmse_of_zero": float(torch.sqrt((held["e"] ** 2).mean())),
             "q_error_deg": float(torch.rad2deg(geodesic(project(out["q"], held["q"]), held["q"])).mean())}
 
 
@@ -259,7 +281,7 @@ def fit(out_dir, config: FitConfig = FitConfig(), progress: bool = True) -> dict
     if config_path.exists() and json.loads(config_path.read_text()) != json.loads(json.dumps(config.to_dict())):
         raise ValueError(f"{out} holds a fit with a different configuration; choose another --out")
     out.mkdir(parents=True, exist_ok=True)
-    config_path.write_text(json.dumps(config.to_dict(), indent=1))
+    write_json(config_path, config.to_dict())
     torch.manual_seed(config.seed)
     started = time.perf_counter()
     run = _Run(out, progress)
@@ -286,6 +308,7 @@ def fit(out_dir, config: FitConfig = FitConfig(), progress: bool = True) -> dict
                                                                      sides["held"])},
             )
             metrics["targets"][name] = {k: v for k, v in m.items() if k != "losses"}
+            metrics["targets"][name]["mean_shape_iou"] = mean_shape_iou(train["full"], held_objects["full"])
             targets[name] = (model, m["losses"])
 
     from adaptgrasp.sim.grippers import held_out_ids, make_gripper
@@ -340,9 +363,7 @@ def fit(out_dir, config: FitConfig = FitConfig(), progress: bool = True) -> dict
     metrics["wall_s_this_run"] = time.perf_counter() - started
     _figures(out, targets, held_objects, sides["held"], config)
     _infonce_figure(out, {variant: fusion_traces[variant] for variant in fusion_traces}, metrics["fusion"], config)
-    tmp = out / "metrics.json.tmp"
-    tmp.write_text(json.dumps(metrics, indent=2))
-    os.replace(tmp, out / "metrics.json")
+    write_json(out / "metrics.json", metrics, indent=2)
     run.writer.close()
     return metrics
 

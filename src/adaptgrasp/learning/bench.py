@@ -3,8 +3,8 @@
 `bench sac`: milliseconds per SAC update (SB3, batch 256, 256 x 256, the latent_env observation size) with the
 default and the fused Adam, on 2 and on 1 torch threads; the learner bounds training speed on a CPU. Also the
 visual variant's update, SB3's (separate actor and critic CNNs) against `SnapshotSAC`'s (one CNN), and the latter
-with DrQ's random-shift augmentation (TrainConfig.image_shift), also on episode-grouped batches
-(TrainConfig.snapshot_group); on the heap settings training runs with
+with DrQ's random-shift augmentation (TrainConfig.visual.image_shift), also on episode-grouped batches
+(TrainConfig.visual.snapshot_group); on the heap settings training runs with
 (learning.heap.keep_freed_memory) and on glibc's defaults, each in a fresh process, with page faults per update.
 
 `bench observability`: can any policy of an observation act like the oracle? Behaviour cloning says.
@@ -55,7 +55,8 @@ def run(grammar_dir, episodes: int = 400, rollouts: int = 60, steps: int = 3000,
     from adaptgrasp.learning.demos import scripted_transitions
     from adaptgrasp.learning.variants import make_variant_env
     from adaptgrasp.sim.bench import machine
-    from adaptgrasp.sim.task import TaskConfig
+    from adaptgrasp.sim.config import TaskConfig
+    from adaptgrasp.sim.episodes import run_episodes, summarize
 
     if episodes < 2 or rollouts < 1 or steps < 1:
         raise ValueError("episodes must be >= 2, rollouts and steps >= 1")
@@ -63,23 +64,27 @@ def run(grammar_dir, episodes: int = 400, rollouts: int = 60, steps: int = 3000,
     result = {"machine": machine(), "oracle_episodes": episodes, "rollouts": rollouts, "fit_steps": steps,
               "variant": "latent_env", "cloning": {}}
     for proprioception in (False, True):
-        env = make_variant_env("latent_env", TaskConfig(proprioception=proprioception), str(grammar_dir))
+        task = TaskConfig(proprioception=proprioception, setpoint_error=False)
+        env = make_variant_env("latent_env", task, str(grammar_dir))
         policy, loss, n = _clone(scripted_transitions(env, episodes, BC_SEED + seed), steps, seed)
-        successes, failures = 0, {}
-        for i in range(rollouts):
-            obs, _ = env.reset(seed=BC_SEED + 100_000 + i)
-            done = False
-            while not done:
-                obs, _, terminated, truncated, info = env.step(policy(obs))
-                done = terminated or truncated
-            successes += bool(info["success"])
-            failure = info["failure"] or "none"
-            failures[failure] = failures.get(failure, 0) + 1
+        records = run_episodes(env, _Cloned(policy), range(BC_SEED + 100_000, BC_SEED + 100_000 + rollouts))
         env.close()
+        summary = summarize(records)
+        outcomes = {k: v for k, v in summary["failures"].items()} | {"none": round(summary["success_rate"] * rollouts)}
         result["cloning"][f"d_p={5 if proprioception else 3}"] = {
             "observation_size": int(env.observation_space.shape[0]), "transitions": n, "final_mse": round(loss, 5),
-            "success_rate": successes / rollouts, "outcomes": dict(sorted(failures.items()))}
+            "success_rate": summary["success_rate"], "outcomes": dict(sorted(outcomes.items()))}
     return result
+
+
+class _Cloned:
+    """A cloned policy (observation -> action) for the episode runner."""
+
+    def __init__(self, act):
+        self.act = act
+
+    def start(self, env, obs, info) -> None:
+        pass
 
 
 def _spaces_only_env(observation_space, act_dim: int):

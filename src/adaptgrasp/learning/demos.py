@@ -18,27 +18,37 @@ def scripted_transitions(env, episodes: int, seed: int, progress: bool = False) 
     """Roll out `episodes` oracle episodes (seeds seed, seed + 1, ...) on a variant env; one dict per transition."""
     from tqdm import tqdm
 
-    from adaptgrasp.sim.scripted import ScriptedController
+    from adaptgrasp.sim.episodes import run_episode
 
-    controller = ScriptedController("adaptive")
     rng = np.random.default_rng(seed)
     transitions = []
+
+    def keep(obs, action, next_obs, reward, terminated, truncated, info):
+        transitions.append({"obs": obs, "next_obs": next_obs, "action": action, "reward": float(reward),
+                            "terminated": bool(terminated), "truncated": bool(truncated and not terminated),
+                            "success": bool(info["success"]), "is_grasped": bool(info["is_grasped"])})
+
     for i in tqdm(range(episodes), disable=not progress, desc="oracle episodes", unit="ep"):
-        obs, _ = env.reset(seed=seed + i)
-        base = env.unwrapped
-        controller.reset(base)
-        noisy = i % 2 == 1
-        done = False
-        while not done:
-            action = controller.act(base).astype(np.float32)
-            if noisy:
-                action = np.clip(action + rng.normal(0.0, NOISE_STD, action.shape), -1.0, 1.0).astype(np.float32)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            transitions.append({"obs": obs, "next_obs": next_obs, "action": action, "reward": float(reward),
-                                "terminated": bool(terminated), "truncated": bool(truncated and not terminated),
-                                "success": bool(info["success"]), "is_grasped": bool(info["is_grasped"])})
-            obs, done = next_obs, terminated or truncated
+        run_episode(env, _NoisyOracle(rng, NOISE_STD if i % 2 == 1 else 0.0), seed + i, on_step=keep)
     return transitions
+
+
+class _NoisyOracle:
+    """The adaptive oracle, its actions (float32) with Gaussian noise of std `noise` (0: none) from `rng`."""
+
+    def __init__(self, rng: np.random.Generator, noise: float):
+        from adaptgrasp.sim.scripted import Oracle, ScriptedController
+
+        self.oracle, self.rng, self.noise = Oracle(ScriptedController("adaptive")), rng, noise
+
+    def start(self, env, obs=None, info=None) -> None:
+        self.oracle.start(env)
+
+    def act(self, obs) -> np.ndarray:
+        action = self.oracle.act(obs).astype(np.float32)
+        if self.noise:
+            action = np.clip(action + self.rng.normal(0.0, self.noise, action.shape), -1.0, 1.0).astype(np.float32)
+        return action
 
 
 def _stack(items):

@@ -1,20 +1,14 @@
-"""SAC with its entropy target split by action dimension and by task phase (TrainConfig.grip_target_entropy,
-TrainConfig.held_target_entropy).
+"""The project's SAC update: SB3's losses, with the entropy target split by task phase (TrainConfig.held_target_entropy).
 
-SAC's automatic tuning holds the summed entropy of all action dimensions at one target, in every state. Two ways that
-costs the training episodes (under whose sampled actions success is counted):
-- the grip: sampled as in training, its command while the object is held is noisy (its 5th percentile 0.6-0.7
-  against 0.8-0.9 for the mean action), and a loosened grip is a slip. With a grip target, the grip dimension (the
-  last) gets its own target and its own learned temperature, so it can be made precise without taking exploration
-  from the motion.
-- the phase: motion noise while the object is held shakes it loose (slips), but before the grasp the same noise finds
-  the object (a lower target everywhere trades slips for episodes stuck to the horizon). With a held target, the
-  transitions whose state holds the object (the environment's `is_grasped`, stored per transition by
-  `HeldReplayBuffer`) get their own target and their own temperature for the dimensions SAC's temperature covers.
+SAC's automatic tuning holds the summed entropy of the action at one target in every state. Motion noise while the
+object is held shakes it loose (slips), but before the grasp the same noise finds the object (a lower target
+everywhere trades slips for episodes stuck to the horizon). With a held target, the transitions whose state holds the
+object (the environment's `is_grasped`, stored per transition by `HeldReplayBuffer`) get their own target and their
+own learned temperature.
 
-`SplitTemperatures` holds the temperatures and their losses, `HeldFlags` the replay buffer's flags; `SplitEntropySAC`
-is SB3's update with them, and the visual variant's `SnapshotSAC` (with `HeldSnapshotReplayBuffer`) takes the held
-target the same way (without it, SAC's one temperature).
+`SplitEntropySAC.train` is the one SAC update of the project: the MLP variants use it as it is, and the visual
+variant's `SnapshotSAC` (`learning.visual`) overrides only how a batch becomes the networks' inputs (`_inputs`,
+`_target_inputs`) and how the critics read them (`_q`).
 """
 
 from typing import NamedTuple
@@ -36,7 +30,12 @@ def per_dimension_log_prob(actor, observations) -> tuple[torch.Tensor, torch.Ten
     """(squashed action, log-probability per action dimension) of one reparameterized draw of SB3's SAC actor; the
     log-probabilities sum to what `actor.action_log_prob` gives for the same draw."""
     mean, log_std, kwargs = actor.get_action_dist_params(observations)
-    normal = actor.action_dist.proba_distribution(mean, log_std, **kwargs).distribution
+    return squashed_sample(actor, mean, log_std)
+
+
+def squashed_sample(actor, mean: torch.Tensor, log_std: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(tanh-squashed action, log-probability per dimension) of one reparameterized draw from the actor's Gaussian."""
+    normal = actor.action_dist.proba_distribution(mean, log_std).distribution
     gaussian = normal.rsample()
     actions = torch.tanh(gaussian)
     return actions, normal.log_prob(gaussian) - torch.log(1 - actions**2 + SQUASH_EPS)
@@ -111,22 +110,15 @@ class HeldReplayBuffer(HeldFlags, ReplayBuffer):
                          handle_timeout_termination=handle_timeout_termination)
 
 
-class SplitTemperatures:
-    """Mixin for SB3's SAC (before it in the bases): up to three temperatures, each learnt by SAC's temperature loss
-    over its own samples, in one Adam (per-parameter, so the same as three):
-    - `log_ent_coef` (SB3's): the dimensions SAC's temperature covers (all, or the motion's with a grip target),
-      summed entropy held at `target_entropy`, on the states that do not hold the object (all, without a held target);
-    - `log_held_ent_coef` (with `held_target_entropy`, summed over the same dimensions): the same dimensions on the
-      states that hold the object; needs a `HeldFlags` replay buffer and one-step returns;
-    - `log_grip_ent_coef` (with `grip_target_entropy`): the grip dimension (the last), in every state; needs
-      log-probabilities per dimension.
-    Without either target it is SAC's one temperature (the same arithmetic). The learner's `train` uses `_coefs`,
-    `_entropy_term` and `_temperature_loss`."""
+class SplitEntropySAC(SAC):
+    """SB3's SAC with an optional second temperature: `log_ent_coef` (SB3's) holds the summed entropy at
+    `target_entropy` on the states that do not hold the object (all, without a held target), `log_held_ent_coef`
+    (with `held_target_entropy`, summed over the dimensions too) on those that do; both learnt by SAC's temperature
+    loss over their own samples, in one Adam (per-parameter, so the same as two). Needs ent_coef 'auto'; a held
+    target needs a `HeldFlags` replay buffer (the default then)."""
 
-    def __init__(self, *args, grip_target_entropy: float | None = None, held_target_entropy: float | None = None,
-                 **kwargs):
-        # attributes, so they are saved with the model and a resumed run keeps them
-        self.grip_target_entropy = None if grip_target_entropy is None else float(grip_target_entropy)
+    def __init__(self, *args, held_target_entropy: float | None = None, **kwargs):
+        # an attribute, so it is saved with the model and a resumed run keeps it
         self.held_target_entropy = None if held_target_entropy is None else float(held_target_entropy)
         if self.held_target_entropy is not None:
             kwargs.setdefault("replay_buffer_class", HeldReplayBuffer)
@@ -134,91 +126,72 @@ class SplitTemperatures:
 
     def _setup_model(self) -> None:
         super()._setup_model()
-        if self.grip_target_entropy is None and self.held_target_entropy is None:
-            return
         if self.ent_coef_optimizer is None:
             raise ValueError(f"{type(self).__name__} learns its temperatures: ent_coef must be 'auto'")
-        if self.held_target_entropy is not None:
-            if not isinstance(self.replay_buffer, HeldFlags):
-                raise ValueError("held_target_entropy needs a HeldFlags replay buffer (it stores which states hold "
-                                 "the object)")
-            if self.n_steps != 1:
-                raise ValueError(f"held_target_entropy needs one-step returns (n_steps = 1), got {self.n_steps}")
-        temperatures = [self.log_ent_coef]
-        if self.grip_target_entropy is not None:
-            self.log_grip_ent_coef = torch.zeros(1, device=self.device).requires_grad_(True)
-            temperatures.append(self.log_grip_ent_coef)
-        if self.held_target_entropy is not None:
-            self.log_held_ent_coef = torch.zeros(1, device=self.device).requires_grad_(True)
-            temperatures.append(self.log_held_ent_coef)
-        self.ent_coef_optimizer = torch.optim.Adam(temperatures, lr=self.lr_schedule(1))
+        if self.held_target_entropy is None:
+            return
+        if not isinstance(self.replay_buffer, HeldFlags):
+            raise ValueError("held_target_entropy needs a HeldFlags replay buffer (it stores which states hold "
+                             "the object)")
+        self.log_held_ent_coef = torch.zeros(1, device=self.device).requires_grad_(True)
+        self.ent_coef_optimizer = torch.optim.Adam([self.log_ent_coef, self.log_held_ent_coef], lr=self.lr_schedule(1))
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, variables = super()._get_torch_save_params()
-        return state_dicts, variables + [name for name, target in (("log_grip_ent_coef", self.grip_target_entropy),
-                                                                   ("log_held_ent_coef", self.held_target_entropy))
-                                         if target is not None]
+        return state_dicts, variables + (["log_held_ent_coef"] if self.held_target_entropy is not None else [])
 
-    def _split(self, log_prob: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """(summed log-probability of the dimensions SAC's temperature covers, the grip's or None), per sample."""
-        if self.grip_target_entropy is None:
-            return log_prob.sum(dim=1, keepdim=True), None
-        return log_prob[:, :-1].sum(dim=1, keepdim=True), log_prob[:, -1:]
-
-    def _coefs(self, held: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """(temperature of SAC's dimensions per sample, the grip's or None), detached."""
+    def _coefs(self, held: torch.Tensor | None) -> torch.Tensor:
+        """The temperature of each sample (a column; one for all without held flags), detached."""
         coef = torch.exp(self.log_ent_coef.detach())
         if held is not None:
             coef = torch.where(held > 0.5, torch.exp(self.log_held_ent_coef.detach()), coef)
-        grip = torch.exp(self.log_grip_ent_coef.detach()) if self.grip_target_entropy is not None else None
-        return coef, grip
-
-    def _entropy_term(self, log_prob: torch.Tensor, coefs: tuple[torch.Tensor, torch.Tensor | None]) -> torch.Tensor:
-        """alpha log pi summed over the temperatures, per sample (column vector)."""
-        main, grip = self._split(log_prob)
-        return coefs[0] * main + (0.0 if grip is None else coefs[1] * grip)
+        return coef
 
     def _temperature_loss(self, log_prob: torch.Tensor, held: torch.Tensor | None) -> torch.Tensor:
         """SAC's temperature loss for each temperature over its own samples (a mean over them)."""
-        main, grip = (x.detach() if x is not None else None for x in self._split(log_prob))
+        summed = log_prob.sum(dim=1, keepdim=True).detach()
         if held is None:
-            loss = -(self.log_ent_coef * (main + self.target_entropy)).mean()
-        else:
-            free = 1.0 - held
-            loss = -(self.log_ent_coef * (main + self.target_entropy) * free).sum() / free.sum().clamp(min=1.0) \
-                - (self.log_held_ent_coef * (main + self.held_target_entropy) * held).sum() / held.sum().clamp(min=1.0)
-        if grip is not None:
-            loss = loss - (self.log_grip_ent_coef * (grip + self.grip_target_entropy)).mean()
-        return loss
+            return -(self.log_ent_coef * (summed + self.target_entropy)).mean()
+        free = 1.0 - held
+        return -(self.log_ent_coef * (summed + self.target_entropy) * free).sum() / free.sum().clamp(min=1.0) \
+            - (self.log_held_ent_coef * (summed + self.held_target_entropy) * held).sum() / held.sum().clamp(min=1.0)
 
+    # ---- how a batch reaches the networks (SnapshotSAC overrides these three)
+    def _inputs(self, data) -> tuple:
+        """(the actor's input for the observations, for the next observations, the critics' input for the
+        observations, with gradient where the critic loss trains an encoder)."""
+        return data.observations, data.next_observations, data.observations
 
-class SplitEntropySAC(SplitTemperatures, SAC):
-    """SB3's SAC update (the same losses, n-step discounts included) with the temperatures of `SplitTemperatures`
-    (a grip target, a held target, or both) and log-probabilities per action dimension."""
+    def _target_inputs(self, data, inputs: tuple):
+        """The target critics' input for the next observations (called under no_grad, after the next actions)."""
+        return data.next_observations
 
-    def _setup_model(self) -> None:
-        if self.grip_target_entropy is None and self.held_target_entropy is None:
-            raise ValueError("SplitEntropySAC needs grip_target_entropy or held_target_entropy (else use SAC)")
-        super()._setup_model()
+    def _pi(self, actor_input) -> tuple[torch.Tensor, torch.Tensor]:
+        """(action, log-probability per dimension) of one reparameterized draw."""
+        return per_dimension_log_prob(self.actor, actor_input)
+
+    def _q(self, critic, critic_input, actions: torch.Tensor) -> list[torch.Tensor]:
+        return list(critic(critic_input, actions))
+
+    def _sample(self, batch_size: int):
+        return self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer, self.ent_coef_optimizer])
-        logs: dict[str, list[float]] = {k: [] for k in ("ent_coef", "grip_ent_coef", "held_ent_coef", "held_fraction",
+        logs: dict[str, list[float]] = {k: [] for k in ("ent_coef", "held_ent_coef", "held_fraction",
                                                         "ent_coef_loss", "actor_loss", "critic_loss")}
         for gradient_step in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            discounts = data.discounts if data.discounts is not None else self.gamma
+            data = self._sample(batch_size)
             held, next_held = (data.held, data.next_held) if self.held_target_entropy is not None else (None, None)
+            actor_input, next_actor_input, critic_input = self._inputs(data)
 
-            actions_pi, log_prob = per_dimension_log_prob(self.actor, data.observations)
+            actions_pi, log_prob = self._pi(actor_input)
             # the temperatures before this step's update, as SB3's SAC uses them in the critic and actor losses
-            coefs, next_coefs = self._coefs(held), self._coefs(next_held)
+            coef, next_coef = self._coefs(held), self._coefs(next_held)
             ent_coef_loss = self._temperature_loss(log_prob, held)
             logs["ent_coef_loss"].append(ent_coef_loss.item())
-            logs["ent_coef"].append(float(self.log_ent_coef.detach().exp()))
-            if self.grip_target_entropy is not None:
-                logs["grip_ent_coef"].append(float(self.log_grip_ent_coef.detach().exp()))
+            logs["ent_coef"].append(float(self.log_ent_coef.detach().exp()))  # the free states'
             if held is not None:
                 logs["held_ent_coef"].append(float(self.log_held_ent_coef.detach().exp()))
                 logs["held_fraction"].append(float(held.mean()))
@@ -227,13 +200,14 @@ class SplitEntropySAC(SplitTemperatures, SAC):
             self.ent_coef_optimizer.step()
 
             with torch.no_grad():
-                next_actions, next_log_prob = per_dimension_log_prob(self.actor, data.next_observations)
-                next_q = torch.min(torch.cat(self.critic_target(data.next_observations, next_actions), dim=1),
+                next_actions, next_log_prob = self._pi(next_actor_input)
+                target_input = self._target_inputs(data, (actor_input, next_actor_input, critic_input))
+                next_q = torch.min(torch.cat(self._q(self.critic_target, target_input, next_actions), dim=1),
                                    dim=1, keepdim=True).values
-                next_q = next_q - self._entropy_term(next_log_prob, next_coefs)
-                target_q = data.rewards + (1 - data.dones) * discounts * next_q
+                next_q = next_q - next_coef * next_log_prob.sum(dim=1, keepdim=True)
+                target_q = data.rewards + (1 - data.dones) * self.gamma * next_q
 
-            current_q = self.critic(data.observations, data.actions)
+            current_q = self._q(self.critic, critic_input, data.actions)
             critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
             logs["critic_loss"].append(critic_loss.item())
             self.critic.optimizer.zero_grad()
@@ -241,8 +215,8 @@ class SplitEntropySAC(SplitTemperatures, SAC):
             self.critic.optimizer.step()
 
             with frozen(*self.critic.q_networks):  # the actor's gradient only: the critics' would be discarded
-                q_pi = torch.cat(self.critic(data.observations, actions_pi), dim=1)
-            actor_loss = (self._entropy_term(log_prob, coefs) - torch.min(q_pi, dim=1, keepdim=True).values).mean()
+                q_pi = torch.cat(self._q(self.critic, actor_input, actions_pi), dim=1)
+            actor_loss = (coef * log_prob.sum(dim=1, keepdim=True) - torch.min(q_pi, dim=1, keepdim=True).values).mean()
             logs["actor_loss"].append(actor_loss.item())
             self.actor.optimizer.zero_grad()
             actor_loss.backward()

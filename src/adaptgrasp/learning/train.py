@@ -3,7 +3,7 @@
 Run folder
     config.json          the resolved TrainConfig (a resume must match it)
     episodes.csv         one row per finished training episode: step, success, return, length, failure
-    eval.csv             one row per periodic evaluation: step, success_once, success_at_end, mean_reward
+    eval.csv             one row per periodic evaluation: step, success_rate, mean_return, episodes
     tensorboard/         SB3's scalars (rollout/*, train/*, time/fps) plus eval/*, hyperparameters at start
     checkpoints/latest   the newest complete checkpoint: model.zip (policy, critics, optimizers, entropy
                          coefficient), replay.pkl (the replay buffer), state.json (step, episode count, RNG)
@@ -29,24 +29,17 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import FloatSchedule
-from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from adaptgrasp.files import write_atomic, write_json
 from adaptgrasp.learning.config import TrainConfig
 from adaptgrasp.learning.heap import keep_freed_memory
-from adaptgrasp.learning.variants import make_variant_env
+from adaptgrasp.learning.runs import latest_checkpoint, load_model
+from adaptgrasp.learning.variants import make_variant_env, run_env_kwargs
 
 EPISODE_FIELDS = ("step", "success", "return", "length", "failure")
-EVAL_FIELDS = ("step", "success_once", "success_at_end", "mean_reward", "episodes")
+EVAL_FIELDS = ("step", "success_rate", "mean_return", "episodes")
 EVAL_SEED = 1_000_000
 """Evaluation episodes use seeds EVAL_SEED + i: disjoint from training seeds (seed * 1000 + worker offsets)."""
-
-
-def variant_env_kwargs(config: TrainConfig) -> dict:
-    """make_variant_env's arguments for a run's environments: everything that decides what its policy observes."""
-    grammar = None if config.variant in ("state", "visual") else str(Path(config.grammar).resolve())
-    return {"variant": config.variant, "task": config.task.task_config(), "grammar_dir": grammar,
-            "encoder": config.encoder_artifact, "e_observed": config.e_observed,
-            "p_transform": config.p_transform}
 
 
 def make_vec_env(config: TrainConfig, seed: int, n_envs: int | None = None, subprocess: bool = True):
@@ -56,7 +49,7 @@ def make_vec_env(config: TrainConfig, seed: int, n_envs: int | None = None, subp
     from adaptgrasp.sim.vector import BatchedSubprocVecEnv
 
     n = n_envs or config.n_envs
-    kwargs = variant_env_kwargs(config)
+    kwargs = run_env_kwargs(config)
     if subprocess:
         envs = BatchedSubprocVecEnv(1, n, env_fn=make_variant_env, **kwargs)
     else:
@@ -69,6 +62,11 @@ def _ramp(initial: float, final: float, start: int, end: int, step: float) -> fl
     """`initial` up to `start`, then linear to `final` at `end`, held after."""
     done = min(1.0, max(0.0, (step - start) / (end - start)))
     return initial + done * (final - initial)
+
+
+def anneal_start(config: TrainConfig) -> int:
+    """The environment step where the learning rate and the entropy target start their anneal."""
+    return round(config.anneal_from * config.total_steps)
 
 
 @dataclass(frozen=True)
@@ -90,23 +88,15 @@ def learning_rate_schedule(config: TrainConfig):
     """The learning rate SB3 is given: the constant, or the decay of learning_rate_final."""
     if config.learning_rate_final is None:
         return config.learning_rate
-    return LinearDecay(config.learning_rate, config.learning_rate_final, config.lr_decay_from, config.total_steps)
-
-
-def entropy_dimensions(config: TrainConfig, action_dims: int) -> int:
-    """The action dimensions SAC's own temperature holds at target_entropy each: all, or the motion's alone when
-    the grip has a temperature of its own."""
-    return action_dims - (config.grip_target_entropy is not None)
+    return LinearDecay(config.learning_rate, config.learning_rate_final, anneal_start(config), config.total_steps)
 
 
 def target_entropy_at(config: TrainConfig, step: int) -> float:
     """The entropy target per dimension at environment step `step`: target_entropy, or its ramp to
-    target_entropy_final (ending at target_entropy_until, or at config.total_steps, so that an extended run
-    stretches it, as the lr's)."""
+    target_entropy_final at total_steps (an extended run stretches it, as the learning rate's)."""
     if config.target_entropy_final is None:
         return config.target_entropy
-    end = config.total_steps if config.target_entropy_until is None else config.target_entropy_until
-    return _ramp(config.target_entropy, config.target_entropy_final, config.target_entropy_from, end, step)
+    return _ramp(config.target_entropy, config.target_entropy_final, anneal_start(config), config.total_steps, step)
 
 
 def build_model(config: TrainConfig, env):
@@ -117,64 +107,51 @@ def build_model(config: TrainConfig, env):
     policy_kwargs: dict = {"net_arch": list(config.net_arch), "optimizer_kwargs": {"fused": True}}
     extra: dict = {}
     learner, policy = SAC, "MlpPolicy"
+    entropy_dims = float(np.prod(env.action_space.shape))
+    if config.held_target_entropy is not None:  # summed over the dimensions, as SB3's target_entropy
+        from adaptgrasp.learning.split_entropy import SplitEntropySAC
+
+        learner = SplitEntropySAC
+        extra["held_target_entropy"] = config.held_target_entropy * entropy_dims
     if config.variant == "visual":
-        from adaptgrasp.learning.visual import SnapshotCNN, SnapshotSAC, SnapshotSACPolicy
+        from adaptgrasp.learning.visual import (
+            SnapshotCNN,
+            SnapshotSAC,
+            SnapshotSACPolicy,
+        )
 
         learner, policy = SnapshotSAC, SnapshotSACPolicy  # SnapshotSAC picks its snapshot replay buffer
         policy_kwargs.update(features_extractor_class=SnapshotCNN,
-                             features_extractor_kwargs={"features_dim": config.visual_features})
-        extra.update(image_shift=config.image_shift, snapshot_group=config.snapshot_group)
-    elif config.e_scale != 1.0 or config.e_inputs != "both":
-        from adaptgrasp.learning.context import CriticOnlyContextPolicy, GatedContextPolicy, ScaledContext
+                             features_extractor_kwargs={"features_dim": config.visual.features})
+        extra.update(image_shift=config.visual.image_shift, snapshot_group=config.visual.snapshot_group)
+    elif config.input_e_scale != 1.0:
+        from adaptgrasp.learning.context import ScaledContext
         from adaptgrasp.sim.physics import PARAM_NAMES
 
-        e_block = {"e_dims": len(PARAM_NAMES), "e_scale": config.e_scale}
+        e_block = {"e_dims": len(PARAM_NAMES), "e_scale": config.input_e_scale}
         if config.variant == "state":
             from adaptgrasp.learning.variants import StateObservation
 
             e_block["e_start"] = StateObservation.E_START
         policy_kwargs.update(features_extractor_class=ScaledContext, features_extractor_kwargs=e_block)
-        policy = {"both": policy, "critic": CriticOnlyContextPolicy, "gated": GatedContextPolicy}[config.e_inputs]
-    entropy_dims = float(entropy_dimensions(config, int(np.prod(env.action_space.shape))))
-    if config.held_target_entropy is not None:  # summed over the dimensions, as SB3's target_entropy
-        extra["held_target_entropy"] = config.held_target_entropy * entropy_dims
-    if config.grip_target_entropy is not None:
-        extra["grip_target_entropy"] = config.grip_target_entropy
-    if learner is SAC and extra.keys() & {"held_target_entropy", "grip_target_entropy"}:
-        from adaptgrasp.learning.split_entropy import SplitEntropySAC
-
-        learner = SplitEntropySAC  # the visual variant's SnapshotSAC has the same temperatures
     return learner(policy, env,
-               learning_rate=learning_rate_schedule(config), buffer_size=config.buffer_size,
-               learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
-               gamma=config.gamma, n_steps=config.n_steps, train_freq=1, gradient_steps=config.gradient_steps,
-               ent_coef="auto", target_entropy=target_entropy_at(config, 0) * entropy_dims,
-               policy_kwargs=policy_kwargs, seed=config.seed, device="cpu",
-               verbose=0, **extra)
+                   learning_rate=learning_rate_schedule(config), buffer_size=config.buffer_size,
+                   learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
+                   gamma=config.gamma, train_freq=1, gradient_steps=config.gradient_steps,
+                   ent_coef="auto", target_entropy=target_entropy_at(config, 0) * entropy_dims,
+                   policy_kwargs=policy_kwargs, seed=config.seed, device="cpu", verbose=0, **extra)
 
 
 def evaluate(model, config: TrainConfig, episodes: int, seed: int = EVAL_SEED) -> dict:
-    """Deterministic policy on `episodes` fixed seeds, randomization as in training (one env, this process)."""
-    env = make_variant_env(**variant_env_kwargs(config))
-    once = end = 0
-    rewards = []
+    """The deterministic policy on `episodes` fixed seeds, randomization as in training (one env, this process)."""
+    from adaptgrasp.sim.episodes import ModelPolicy, run_episodes, summarize
+
+    env = make_variant_env(**run_env_kwargs(config))
     try:
-        for i in range(episodes):
-            obs, info = env.reset(seed=seed + i)
-            total, succeeded, done = 0.0, False, False
-            while not done:
-                action, _ = model.predict(obs, deterministic=True)
-                obs, reward, terminated, truncated, info = env.step(action)
-                total += float(reward)
-                succeeded |= bool(info["success"])
-                done = terminated or truncated
-            once += succeeded
-            end += bool(info["success"])  # success terminates, so the last step's state is the end state
-            rewards.append(total)
+        summary = summarize(run_episodes(env, ModelPolicy(model), range(seed, seed + episodes)))
     finally:
         env.close()
-    return {"success_once": once / episodes, "success_at_end": end / episodes,
-            "mean_reward": float(np.mean(rewards)), "episodes": episodes}
+    return {"success_rate": summary["success_rate"], "mean_return": summary["mean_return"], "episodes": episodes}
 
 
 def _append_csv(path: Path, fields: tuple[str, ...], rows: list[dict]) -> None:
@@ -208,13 +185,11 @@ def _save_checkpoint(model, out: Path, state: dict) -> None:
     staging.mkdir()
     model.save(staging / "model.zip")
     model.save_replay_buffer(staging / "replay.pkl")
-    (staging / "state.json").write_text(json.dumps(state))
+    write_json(staging / "state.json", state, indent=None)
     final = root / f"step_{model.num_timesteps}"
     shutil.rmtree(final, ignore_errors=True)
     os.replace(staging, final)
-    pointer = root / "latest.tmp"
-    pointer.write_text(final.name)
-    os.replace(pointer, root / "latest")
+    write_atomic(root / "latest", final.name)
     _keep_policy(out, final / "model.zip", model.num_timesteps)
     for old in root.glob("step_*"):
         if old != final:
@@ -237,52 +212,6 @@ def _keep_policy(out: Path, model_zip: Path, step: int) -> None:
     os.replace(staging, target)
 
 
-def latest_checkpoint(out) -> Path | None:
-    pointer = Path(out) / "checkpoints" / "latest"
-    if not pointer.exists():
-        return None
-    path = pointer.parent / pointer.read_text().strip()
-    return path if (path / "state.json").exists() else None
-
-
-class UpdatesWhileStepping(VecEnvWrapper):
-    """The learner's SAC updates of each vectorized step, run between sending that step's actions to the worker
-    process and reading its results (TrainConfig.overlap_updates), so the two processes work at once.
-
-    SB3's loop steps the environments, stores the transitions and then updates; here the step's updates come first,
-    on the buffer without the step's transitions, with the same learning rate, entropy target and start condition
-    they would have after it (set for the step they belong to). The model's own gradient_steps is 0 meanwhile, so
-    SB3's loop does not update a second time; `attach` sets it, `detach` puts it back."""
-
-    def __init__(self, venv, gradient_steps: int, before_updates=None):
-        super().__init__(venv)
-        self.gradient_steps = gradient_steps
-        self.before_updates = before_updates  # called with the step the updates belong to
-        self.model = None
-
-    def attach(self, model) -> None:
-        self.model, model.gradient_steps = model, 0
-
-    def detach(self) -> None:
-        if self.model is not None:
-            self.model.gradient_steps = self.gradient_steps
-            self.model = None
-
-    def reset(self):
-        return self.venv.reset()
-
-    def step_wait(self):
-        model = self.model
-        if model is not None:
-            step = model.num_timesteps + self.num_envs  # the count SB3 reaches once this step's results are in
-            if step > model.learning_starts:
-                model._update_current_progress_remaining(step, model._total_timesteps)  # the learning rate's
-                if self.before_updates is not None:
-                    self.before_updates(step)
-                model.train(gradient_steps=self.gradient_steps, batch_size=model.batch_size)
-        return self.venv.step_wait()
-
-
 class _Monitor(BaseCallback):
     """Episode log, progress bar (steps/s, success of the last 100 episodes, ETA), evaluation and checkpoints."""
 
@@ -303,7 +232,7 @@ class _Monitor(BaseCallback):
         self.next_checkpoint = (step // c.checkpoint_every + 1) * c.checkpoint_every
         self.bar = tqdm(total=c.total_steps, initial=step, disable=not self.progress, unit="step",
                         desc=f"{c.variant} seed {c.seed}", smoothing=0.05)
-        self.entropy_dims = entropy_dimensions(c, int(np.prod(self.model.action_space.shape)))
+        self.entropy_dims = int(np.prod(self.model.action_space.shape))
 
     def _on_step(self) -> bool:
         rows = []
@@ -324,12 +253,9 @@ class _Monitor(BaseCallback):
                 self.bar.set_postfix(success=f"{np.mean(self.recent):.2f}", episodes=self.episodes_done, refresh=False)
         if step >= self.next_eval:
             result = evaluate(self.model, self.config, self.config.eval_episodes)
-            for key in ("success_once", "success_at_end", "mean_reward"):
+            for key in ("success_rate", "mean_return"):
                 self.logger.record(f"eval/{key}", result[key])
             _append_csv(self.out / "eval.csv", EVAL_FIELDS, [{"step": step, **result}])
-            gate = getattr(self.model.actor.features_extractor, "gate", None)
-            if gate is not None:  # e_inputs 'gated': how far the actor has let e in
-                self.logger.record("train/actor_e_gate", gate.item())
             self.next_eval += self.config.eval_every
         if step >= self.next_checkpoint:
             self.checkpoint_due = True
@@ -340,7 +266,7 @@ class _Monitor(BaseCallback):
         self.set_entropy_target(self.num_timesteps)
 
     def set_entropy_target(self, step: int) -> None:
-        """The entropy target of the updates that belong to `step` (also UpdatesWhileStepping's hook)."""
+        """The entropy target of the updates that belong to `step`."""
         if self.config.target_entropy_final is not None:
             self.model.target_entropy = target_entropy_at(self.config, step) * self.entropy_dims
 
@@ -385,7 +311,7 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
     if not 1 <= threads <= 64:
         raise ValueError(f"threads must lie in [1, 64], got {threads}")
     out.mkdir(parents=True, exist_ok=True)
-    config_path.write_text(json.dumps(config.to_dict(), indent=1))
+    write_json(config_path, config.to_dict())
     torch.set_num_threads(threads)
     if config.variant == "visual":
         keep_freed_memory()  # its 16 MB snapshot batches; the MLP variants' updates fault in a few pages at most
@@ -404,12 +330,8 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
         for name in ("episodes.csv", "eval.csv"):
             (out / name).unlink(missing_ok=True)
     env = make_vec_env(config, env_seed)
-    if config.overlap_updates:
-        env = UpdatesWhileStepping(env, config.gradient_steps)
     try:
         model = restore(checkpoint, env) if checkpoint is not None else build_model(config, env)
-        if config.overlap_updates:
-            env.attach(model)
         if checkpoint is not None and config.learning_rate_final is not None:
             # the saved decay ends at the saved run's total_steps; one extended by --total-steps ends at its new one
             model.learning_rate = learning_rate_schedule(config)  # what SB3 saves, and rebuilds lr_schedule from
@@ -422,19 +344,13 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
 
             model.logger.record("hparams", HParam(
                 {k: (str(v) if not isinstance(v, (int, float, str, bool)) else v)
-                 for k, v in _flat(config.to_dict()).items()}, {"eval/success_once": 0.0}), exclude=("stdout",))
+                 for k, v in _flat(config.to_dict()).items()}, {"eval/success_rate": 0.0}), exclude=("stdout",))
             model.logger.dump(0)
         remaining = config.total_steps - model.num_timesteps
         started = time.perf_counter()
         if remaining > 0:
             monitor = _Monitor(config, out, progress, episodes_done)
-            if config.overlap_updates:
-                env.before_updates = monitor.set_entropy_target
-            try:
-                model.learn(total_timesteps=remaining, callback=monitor, log_interval=20, reset_num_timesteps=False)
-            finally:
-                if config.overlap_updates:
-                    env.detach()  # the saved model's gradient_steps as configured
+            model.learn(total_timesteps=remaining, callback=monitor, log_interval=20, reset_num_timesteps=False)
             monitor.save()  # the final state, after the last update
         wall = time.perf_counter() - started
         (out / "final").mkdir(exist_ok=True)
@@ -444,7 +360,7 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
         env.close()
     summary = {"variant": config.variant, "seed": config.seed, "steps": int(model.num_timesteps),
                "wall_s_this_run": wall, "final_eval": final_eval}
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    write_json(out / "summary.json", summary)
     return summary
 
 
@@ -456,7 +372,7 @@ def _seed_replay(model, config: TrainConfig, progress: bool) -> None:
     """Fill the replay buffer with oracle episodes seen through the variant (they count as no environment steps)."""
     from adaptgrasp.learning.demos import add_to_buffer, scripted_transitions
 
-    env = make_variant_env(**variant_env_kwargs(config))
+    env = make_variant_env(**run_env_kwargs(config))
     try:
         transitions = scripted_transitions(env, config.demo_episodes, DEMO_SEED + config.seed * 10_000, progress)
     finally:
@@ -467,7 +383,7 @@ def _seed_replay(model, config: TrainConfig, progress: bool) -> None:
 def restore(checkpoint, env=None):
     """The SAC model of a checkpoint folder with its replay buffer, step count and entropy coefficient."""
     checkpoint = Path(checkpoint)
-    model = _load(checkpoint / "model.zip", env=env)
+    model = load_model(checkpoint / "model.zip", env=env)
     model.load_replay_buffer(checkpoint / "replay.pkl")
     if hasattr(model.replay_buffer, "restart_episodes"):
         model.replay_buffer.restart_episodes()  # the environments restart at fresh episodes (see the module doc)
@@ -489,99 +405,4 @@ def _flat(d: dict, prefix: str = "") -> dict:
             flat[f"{prefix}{k}"] = v
     return flat
 
-
-def load_policy(run_dir, step: int | None = None):
-    """The SAC model of a run folder at `step` (model_at; default its newest), without environments."""
-    return _load(model_at(run_dir, step))
-
-
-def model_at(run_dir, step: int | None = None) -> Path:
-    """The saved model of a run's policy at environment step `step` (policies/step_N.zip, or the final or latest
-    checkpoint's model when it was saved at that step); None: the newest (newest_model)."""
-    if step is None:
-        return newest_model(run_dir)
-    run = Path(run_dir)
-    kept = run / "policies" / f"step_{step}.zip"
-    if kept.exists():
-        return kept
-    try:
-        newest = newest_model(run)
-    except ValueError:  # neither a final policy nor a checkpoint: the error below says what there is
-        newest = None
-    if newest is not None and _saved_step(newest) == step:
-        return newest
-    raise ValueError(f"{run} has no policy at step {step}; it has steps {policy_steps(run)}")
-
-
-def policy_steps(run_dir) -> list[int]:
-    """The steps at which a run's policy can be evaluated (model_at), ascending."""
-    run = Path(run_dir)
-    steps = {int(p.stem.removeprefix("step_")) for p in (run / "policies").glob("step_*.zip")}
-    try:
-        steps.add(_saved_step(newest_model(run)))
-    except ValueError:  # neither a final policy nor a checkpoint
-        pass
-    return sorted(steps)
-
-
-def newest_model(run_dir) -> Path:
-    """final/model.zip, unless the latest checkpoint is further on (a run resumed to more steps keeps its earlier
-    final until it reaches its new end)."""
-    run = Path(run_dir)
-    final, checkpoint = run / "final" / "model.zip", latest_checkpoint(run)
-    if checkpoint is None and not final.exists():
-        raise ValueError(f"{run} holds neither final/model.zip nor a checkpoint")
-    if checkpoint is not None and (not final.exists() or _saved_step(checkpoint / "model.zip") > _saved_step(final)):
-        return checkpoint / "model.zip"
-    return final
-
-
-def newest_policy_step(run_dir) -> int:
-    """The environment step of the policy load_policy gives, read without loading it."""
-    return _saved_step(newest_model(run_dir))
-
-
-def _saved_data(path) -> dict:
-    """The JSON attributes of a saved SB3 model (its zip's `data` entry), read without unpickling anything."""
-    import zipfile
-
-    with zipfile.ZipFile(path) as archive:
-        return json.loads(archive.read("data"))
-
-
-def _saved_step(path) -> int:
-    """The environment step a saved SB3 model was saved at."""
-    return int(_saved_data(path)["num_timesteps"])
-
-
-def _load(path, env=None):
-    """SAC.load; an n-step run's saved buffer class makes SB3 warn that n_steps "is ignored", but the class it saved
-    is the NStepReplayBuffer itself, with its n_steps and gamma."""
-    import warnings
-
-    from stable_baselines3 import SAC
-
-    learner = SAC
-    if _policy_class_name(path) == "SnapshotSACPolicy":
-        from adaptgrasp.learning.visual import SnapshotSAC
-
-        learner = SnapshotSAC  # the visual variant's own update; SAC.load would train it with SB3's
-    elif "grip_target_entropy" in _saved_data(path):
-        from adaptgrasp.learning.split_entropy import SplitEntropySAC
-
-        learner = SplitEntropySAC  # and its own temperatures, which SAC.load would drop
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored")
-        return learner.load(path, env=env, device="cpu")
-
-
-def _policy_class_name(path) -> str:
-    """The class name of the policy a saved SB3 model holds (read from its zip, without unpickling it)."""
-    import base64
-    import pickletools
-
-    entry = _saved_data(path)["policy_class"]
-    pickled = base64.b64decode(entry[":serialized:"])
-    strings = [arg for op, arg, _ in pickletools.genops(pickled) if isinstance(arg, str)]
-    return strings[-1] if strings else ""
 

@@ -10,14 +10,14 @@
   || object - TCP velocity (3, per control step)], lengths in decimetres like p_t: what the latent code should
   ideally carry.
 
-p_t is the only part of every vector that the variant lets change within an episode. It is the object - TCP
-displacement (d_p = 3: 35 / 43-D, the paper's example), with proprioception (d_p = 5: 37 / 45-D) also the finger gap
-and the TCP height, the "joint configuration" the paper's p_t may hold, and with the set-point error (the training
-default, TaskOptions.setpoint_error; d_p = 8: 40 / 48-D) also the arm's tracking error. Without them the observation
-is aliased: while the fingers close and while a held object rises, the displacement stays the same, so no policy of
-it can tell "close" from "lift" (`adaptgrasp bench observability`, behaviour cloning of the oracle: 2 % success
-from 3-D p_t, 87 % from 5-D; benchmarks/results/observability.json). p_t is in
-decimetres (P_SCALE), so its entries are of order 1 like z_0 and e.
+p_t is the only part of every vector that the variant lets change within an episode: the object - TCP displacement
+and the task's proprioception (d_p = 8 by default: 40 / 48-D), the finger gap and the TCP height (the "joint
+configuration" the paper's p_t may hold) and the arm's tracking error. Without proprioception (d_p = 3, the paper's
+example) the observation is aliased: while the fingers close and while a held object rises, the displacement stays
+the same, so no policy of it can tell "close" from "lift" (`adaptgrasp bench observability`, behaviour cloning of the
+oracle: 2 % success from 3-D p_t, 87 % from 5-D). The displacement is fed on a log scale (symlog, P_SYMLOG_UNIT), so
+the last millimetres of a grasp move the networks as much as the approach's decimetres; the rest of p_t is in
+decimetres (P_SCALE), of order 1 like z_0 and e.
 """
 
 from __future__ import annotations
@@ -29,16 +29,17 @@ import numpy as np
 from gymnasium import spaces
 
 from adaptgrasp.grammar.voxels import EmptyObservationError
-from adaptgrasp.learning.config import P_TRANSFORMS, VARIANTS
-from adaptgrasp.sim.task import GraspLiftEnv, TaskConfig
+from adaptgrasp.learning.config import VARIANTS
+from adaptgrasp.sim.config import TaskConfig
+from adaptgrasp.sim.task import GraspLiftEnv
 
 IMAGE_SIZE = 64
 """Side of the snapshot the visual policy sees (the 128 x 128 render, area-downsampled)."""
 P_SCALE = 10.0
-"""p_t is fed in decimetres: displacements of a few centimetres must move an untrained network's output."""
+"""The rest of p_t is fed in decimetres: a few centimetres must move an untrained network's output."""
 P_SYMLOG_UNIT = 0.005
-"""With p_transform='symlog' the object - TCP displacement is fed as sign(p) ln(1 + |p| / this) (m): 1 mm reads 0.18
-and 3 mm 0.47 where decimetres give 0.01 and 0.03, and 30 cm still only 4.1 (DreamerV3's symlog, on a 5 mm unit)."""
+"""The object - TCP displacement is fed as sign(p) ln(1 + |p| / this) (m): 1 mm reads 0.18 and 3 mm 0.47 where
+decimetres give 0.01 and 0.03, and 30 cm still only 4.1 (DreamerV3's symlog, on a 5 mm unit)."""
 DEPTH_RANGE = 1.0
 """Depth (m) mapped to the image's 4th channel as 0..255; the camera sits ~0.6 m from the table centre."""
 
@@ -57,22 +58,12 @@ def grammar_artifact(grammar_dir, variant: str) -> Path:
     return path
 
 
-def _check_p_transform(p_transform: str) -> str:
-    if p_transform not in P_TRANSFORMS:
-        raise ValueError(f"p_transform must be one of {list(P_TRANSFORMS)}, got {p_transform!r}")
-    return p_transform
-
-
-def execution_state(obs, p_transform: str = "linear") -> np.ndarray:
-    """p_t (float32, decimetres): [object - TCP (3)] or, with proprioception, [object - TCP, finger gap, TCP height]
-    (and with TaskConfig.setpoint_error the set-point minus TCP). p_transform='symlog' feeds the object - TCP
-    displacement as symlog(p / P_SYMLOG_UNIT) instead: millimetres near the object read as much as decimetres far
-    from it (TrainConfig.p_transform)."""
+def execution_state(obs) -> np.ndarray:
+    """p_t (float32): [symlog(object - TCP / P_SYMLOG_UNIT) (3) || the task's proprioception in decimetres]."""
     parts = [obs["p"], obs["proprio"]] if "proprio" in obs else [obs["p"]]
     p_t = P_SCALE * np.concatenate(parts)
-    if _check_p_transform(p_transform) == "symlog":
-        p = np.asarray(obs["p"], np.float64) / P_SYMLOG_UNIT
-        p_t[:3] = np.sign(p) * np.log1p(np.abs(p))
+    p = np.asarray(obs["p"], np.float64) / P_SYMLOG_UNIT
+    p_t[:3] = np.sign(p) * np.log1p(np.abs(p))
     return p_t.astype(np.float32)
 
 
@@ -84,17 +75,16 @@ def _p_size(env: GraspLiftEnv) -> int:
 class LatentObservation(gym.Wrapper):
     """[z_0 || p_t] or [z_0 || p_t || e]; z_0 is encoded once at reset from (snapshot, gripper, q0, e)."""
 
-    def __init__(self, env: GraspLiftEnv, encoder, with_env: bool, p_transform: str = "linear"):
+    def __init__(self, env: GraspLiftEnv, encoder, with_env: bool):
         super().__init__(env)
         self.encoder, self.with_env = encoder.freeze(), with_env
-        self.p_transform = _check_p_transform(p_transform)
         d = encoder.d_z0 + _p_size(env) + (env.observation_space["e"].shape[0] if with_env else 0)
         self.observation_space = spaces.Box(-np.inf, np.inf, (d,), dtype=np.float32)
         self._z0 = None
         self._e = None
 
     def _observe(self, obs) -> np.ndarray:
-        parts = [self._z0, execution_state(obs, self.p_transform)] + ([self._e] if self.with_env else [])
+        parts = [self._z0, execution_state(obs)] + ([self._e] if self.with_env else [])
         return np.concatenate(parts).astype(np.float32)
 
     def reset(self, **kwargs):
@@ -132,9 +122,8 @@ def snapshot_image(snapshot: dict, size: int = IMAGE_SIZE) -> np.ndarray:
 class VisualObservation(gym.Wrapper):
     """{"image": the first snapshot as RGB-D uint8 (4, S, S), constant within the episode, "p": p_t}."""
 
-    def __init__(self, env: GraspLiftEnv, image_size: int = IMAGE_SIZE, p_transform: str = "linear"):
+    def __init__(self, env: GraspLiftEnv, image_size: int = IMAGE_SIZE):
         super().__init__(env)
-        self.p_transform = _check_p_transform(p_transform)
         if not env.unwrapped.config.snapshot:
             raise ValueError("the visual variant needs TaskConfig.snapshot=True")
         self.image_size = image_size
@@ -147,11 +136,11 @@ class VisualObservation(gym.Wrapper):
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self._image = snapshot_image(info["snapshot"], self.image_size)
-        return {"image": self._image, "p": execution_state(obs, self.p_transform)}, info
+        return {"image": self._image, "p": execution_state(obs)}, info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        return {"image": self._image, "p": execution_state(obs, self.p_transform)}, reward, terminated, truncated, info
+        return {"image": self._image, "p": execution_state(obs)}, reward, terminated, truncated, info
 
 
 class StateObservation(gym.Wrapper):
@@ -162,9 +151,8 @@ class StateObservation(gym.Wrapper):
     E_START = 3 + 4 + 3 + 1 + 6
     """Where e's 8 entries start (TrainConfig.e_scale scales them there)."""
 
-    def __init__(self, env: GraspLiftEnv, p_transform: str = "linear"):
+    def __init__(self, env: GraspLiftEnv):
         super().__init__(env)
-        self.p_transform = _check_p_transform(p_transform)
         if not env.unwrapped.config.proprioception:
             raise ValueError("the state variant needs TaskConfig.proprioception=True")
         size = self.SIZE + (3 if env.unwrapped.config.setpoint_error else 0)
@@ -179,8 +167,8 @@ class StateObservation(gym.Wrapper):
         # Decimetres, as the other variants' p_t (execution_state): in metres the displacement, gap and height that
         # decide a grasp are ~10x smaller than every other input, and SAC did not learn from them (0 of the last
         # 100 training episodes at 24k steps, where latent_env had 0.25). The velocity is per control step (of the
-        # transformed displacement, with p_transform='symlog').
-        p_t = execution_state(obs, self.p_transform)
+        # transformed displacement).
+        p_t = execution_state(obs)
         velocity = p_t[:3] - self._previous_p
         self._previous_p = p_t[:3].copy()
         return np.concatenate([p_t[:3], quat, self._static, obs["e"], p_t[3:], velocity]).astype(np.float32)
@@ -194,7 +182,7 @@ class StateObservation(gym.Wrapper):
             [2 * (env.target.nominal_mass - mass_low) / (mass_high - mass_low) - 1],
             info["gripper_params"],
         ])
-        self._previous_p = execution_state(obs, self.p_transform)[:3]
+        self._previous_p = execution_state(obs)[:3]
         return self._observe(obs), info
 
     def step(self, action):
@@ -266,27 +254,24 @@ def variant_task_config(variant: str, config: TaskConfig | None = None) -> TaskC
     return config.replace(snapshot=True)
 
 
+def run_env_kwargs(config, task: TaskConfig | None = None) -> dict:
+    """make_variant_env's arguments for a training run's environments (a TrainConfig): everything that decides what
+    its policy observes; `task` replaces the run's task (evaluation's shifted copy of it)."""
+    grammar = None if config.encoder_artifact is None else str(Path(config.grammar).resolve())
+    return {"variant": config.variant, "task": task or config.task_config(), "grammar_dir": grammar}
+
+
 def make_variant_env(variant: str, task: TaskConfig | None = None, grammar_dir: str | None = None,
-                     image_size: int = IMAGE_SIZE, inner=None, encoder: str | None = None,
-                     e_observed: str = "true", p_transform: str = "linear") -> gym.Env:
+                     image_size: int = IMAGE_SIZE, inner=None) -> gym.Env:
     """One GraspLift environment seen through `variant` (importable and picklable, for worker processes).
-    inner: an optional wrapper applied to the task before the variant's (e.g. evaluation's context shift);
-    encoder: the grammar artifact z_0 comes from (default: the variant's own; see TrainConfig.z_encoder);
-    e_observed: 'stale' shows every episode the previous episode's e (see TrainConfig.e_observed);
-    p_transform: how p_t feeds the object - TCP displacement (see TrainConfig.p_transform)."""
-    _check_p_transform(p_transform)
+    inner: an optional wrapper applied to the task before the variant's (e.g. evaluation's context shift)."""
     env = GraspLiftEnv(variant_task_config(variant, task))
-    if e_observed == "stale":
-        env = ContextShift(env, 0.0, "stale", 0)
-    elif e_observed != "true":
-        raise ValueError(f"e_observed must be 'true' or 'stale', got {e_observed!r}")
     if inner is not None:
         env = inner(env)
     if variant == "state":
-        return StateObservation(env, p_transform)
+        return StateObservation(env)
     if variant == "visual":
-        return VisualObservation(env, image_size, p_transform)
+        return VisualObservation(env, image_size)
     if grammar_dir is None:
         raise ValueError(f"variant {variant!r} needs grammar_dir (a finished `adaptgrasp grammar fit` folder)")
-    artifact = grammar_artifact(grammar_dir, encoder or variant)
-    return LatentObservation(env, _encoder(artifact), with_env=variant == "latent_env", p_transform=p_transform)
+    return LatentObservation(env, _encoder(grammar_artifact(grammar_dir, variant)), with_env=variant == "latent_env")

@@ -11,11 +11,11 @@ one CNN (shared by actor and critic, trained by the critic loss only, as the pap
 once with its gradient and the target CNN once: the snapshot of a transition's next observation is its
 observation's snapshot, and the actor sees the CNN's output detached. `adaptgrasp bench sac` measures both.
 
-Augmentation (opt-in, TrainConfig.image_shift): DrQ's random shift (Kostrikov et al. 2020), each sampled snapshot
+Augmentation (TrainConfig.visual.image_shift, on by default): DrQ's random shift (Kostrikov et al. 2020), each sampled snapshot
 shifted by up to +-k pixels, independently for the online CNN and the target CNN; evaluation and acting see the
 snapshot as rendered.
 
-Episode-grouped batches (opt-in, TrainConfig.snapshot_group = k): the batch holds B/k episodes with k transitions
+Episode-grouped batches (TrainConfig.visual.snapshot_group = k, 4 by default): the batch holds B/k episodes with k transitions
 each, so both CNNs run on B/k snapshots instead of B. Each transition still has probability 1/N of being any one of
 the N stored (an episode is picked in proportion to its stored transitions, then k of them uniformly, with
 replacement); what changes is that a batch's transitions are no longer independent draws.
@@ -28,17 +28,17 @@ from typing import NamedTuple
 import numpy as np
 import torch
 from gymnasium import spaces
-from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
-from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, MultiInputPolicy
 from torch import nn
-from torch.nn import functional as F
 
-from adaptgrasp.learning.frozen import frozen
-from adaptgrasp.learning.split_entropy import HeldFlags, SplitTemperatures
+from adaptgrasp.learning.split_entropy import (
+    HeldFlags,
+    SplitEntropySAC,
+    squashed_sample,
+)
 
 
 class SnapshotCNN(BaseFeaturesExtractor):
@@ -247,14 +247,11 @@ class SnapshotSACPolicy(MultiInputPolicy):
                                                      **self.optimizer_kwargs)
 
 
-class SnapshotSAC(SplitTemperatures, SAC):
-    """SAC whose update runs the snapshot CNN once with its gradient (critic loss) and the target CNN once.
-
-    Same losses as SB3's `SAC.train` (one-step targets, automatic entropy); the actor and the actor loss's Q read
-    the CNN output of this update's critic step, detached. image_shift > 0: random_shift on the sampled snapshots,
-    drawn independently for the online and the target CNN. held_target_entropy: the held states' own temperature
-    (`learning.split_entropy.SplitTemperatures`, with a HeldSnapshotReplayBuffer); no grip target, since the update
-    sums the log-probability over the dimensions. snapshot_group k > 1: batches of B/k episodes x k transitions
+class SnapshotSAC(SplitEntropySAC):
+    """The project's SAC update (`learning.split_entropy.SplitEntropySAC.train`) with the snapshot CNN run once with
+    its gradient (critic loss) and the target CNN once per update: the actor, and the actor loss's Q, read the CNN
+    output of this update's critic step, detached. image_shift > 0: random_shift on the sampled snapshots, drawn
+    independently for the online and the target CNN. snapshot_group k > 1: batches of B/k episodes x k transitions
     (`SnapshotReplayBuffer.sample_episodes`), each CNN run on the B/k snapshots and its features repeated k times."""
 
     def __init__(self, *args, image_shift: int = 0, snapshot_group: int = 1, **kwargs):
@@ -262,101 +259,48 @@ class SnapshotSAC(SplitTemperatures, SAC):
         self.snapshot_group = snapshot_group  # saved too: a restored run goes on sampling alike
         if snapshot_group < 1 or kwargs.get("batch_size", 256) % snapshot_group:
             raise ValueError(f"snapshot_group must be >= 1 and divide batch_size, got {snapshot_group}")
-        if kwargs.get("grip_target_entropy") is not None:
-            raise ValueError("SnapshotSAC has no grip target (its update sums the log-probability over dimensions)")
         held = kwargs.get("held_target_entropy") is not None
         kwargs.setdefault("replay_buffer_class", HeldSnapshotReplayBuffer if held else SnapshotReplayBuffer)
         super().__init__(*args, **kwargs)
 
     def _scaled(self, images: torch.Tensor) -> torch.Tensor:
         """Sampled snapshots as the CNN takes them: SB3's preprocess_obs (float() / 255) with the division in place,
-        the same values with one 16 MB batch and one pass fewer (~1.6 against ~6.7 ms a batch on a busy core). The
-        shift comes before this, on the uint8 snapshots: the same pixels, with a quarter of the bytes to gather
-        (shift and scale of a batch: ~10 ms, against ~20 ms the other way round)."""
+        the same values with one 16 MB batch and one pass fewer. The shift comes before this, on the uint8 snapshots:
+        the same pixels, with a quarter of the bytes to gather."""
         images = images.float()
         return images.div_(255.0) if self.policy.normalize_images else images
 
+    def _per_transition(self, v: torch.Tensor) -> torch.Tensor:
+        return v if self.snapshot_group == 1 else v.repeat_interleave(self.snapshot_group, dim=0)
+
+    def _sample(self, batch_size: int):
+        if self.snapshot_group == 1:
+            return self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+        return self.replay_buffer.sample_episodes(batch_size // self.snapshot_group, self.snapshot_group,
+                                                  env=self._vec_normalize_env)
+
+    def _inputs(self, data) -> tuple:
+        encoder = self.critic.features_extractor
+        image = data.observations["image"]  # also the next observation's image: one snapshot per episode
+        self._online_image = self._scaled(random_shift(image, self.image_shift))
+        v = self._per_transition(encoder.encode(self._online_image))
+        v_fixed = v.detach()
+        p, next_p = data.observations["p"], data.next_observations["p"]
+        return encoder.join(v_fixed, p), encoder.join(v_fixed, next_p), encoder.join(v, p)
+
+    def _target_inputs(self, data, inputs: tuple):
+        target_encoder = self.critic_target.features_extractor
+        # unshifted, both CNNs read the one scaled batch; shifted, the target draws its own shift
+        image = self._scaled(random_shift(data.observations["image"], self.image_shift)) if self.image_shift \
+            else self._online_image
+        return target_encoder.join(self._per_transition(target_encoder.encode(image)), data.next_observations["p"])
+
     def _pi(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(action, log-probability) of the actor's squashed Gaussian on given features."""
+        """(action, log-probability per dimension) of the actor's squashed Gaussian on given features."""
         latent = self.actor.latent_pi(features)
         log_std = torch.clamp(self.actor.log_std(latent), LOG_STD_MIN, LOG_STD_MAX)
-        actions, log_prob = self.actor.action_dist.log_prob_from_params(self.actor.mu(latent), log_std)
-        return actions, log_prob.reshape(-1, 1)
+        return squashed_sample(self.actor, self.actor.mu(latent), log_std)
 
-    @staticmethod
-    def _q(critic, features: torch.Tensor, actions: torch.Tensor) -> list[torch.Tensor]:
+    def _q(self, critic, features: torch.Tensor, actions: torch.Tensor) -> list[torch.Tensor]:
         x = torch.cat([features, actions], dim=1)
         return [q(x) for q in critic.q_networks]
-
-    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        self.policy.set_training_mode(True)
-        optimizers = [self.actor.optimizer, self.critic.optimizer]
-        if self.ent_coef_optimizer is not None:
-            optimizers.append(self.ent_coef_optimizer)
-        self._update_learning_rate(optimizers)
-        encoder, target_encoder = self.critic.features_extractor, self.critic_target.features_extractor
-        logs: dict[str, list[float]] = {k: [] for k in ("ent_coef", "held_ent_coef", "held_fraction", "ent_coef_loss",
-                                                        "actor_loss", "critic_loss")}
-        group = self.snapshot_group  # load() runs __init__ first: models saved before the option read 1
-        per_transition = (lambda v: v) if group == 1 else (lambda v: v.repeat_interleave(group, dim=0))
-        for gradient_step in range(gradient_steps):
-            if group == 1:
-                data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            else:
-                data = self.replay_buffer.sample_episodes(batch_size // group, group, env=self._vec_normalize_env)
-            held, next_held = (data.held, data.next_held) if self.held_target_entropy is not None else (None, None)
-            image = data.observations["image"]  # also the next observation's image: one snapshot per episode
-            p, next_p = data.observations["p"], data.next_observations["p"]  # join makes them float
-            online_image = self._scaled(random_shift(image, self.image_shift))
-            v = per_transition(encoder.encode(online_image))
-            v_fixed = v.detach()
-
-            actions_pi, log_prob = self._pi(encoder.join(v_fixed, p))
-            if self.ent_coef_optimizer is not None:
-                # the temperatures before this step's update, as SB3's SAC uses them in the critic and actor losses
-                (ent_coef, _), (next_ent_coef, _) = self._coefs(held), self._coefs(next_held)
-                ent_coef_loss = self._temperature_loss(log_prob, held)
-                logs["ent_coef_loss"].append(ent_coef_loss.item())
-                if held is not None:
-                    logs["held_ent_coef"].append(float(self.log_held_ent_coef.detach().exp()))
-                    logs["held_fraction"].append(float(held.mean()))
-                logs["ent_coef"].append(float(self.log_ent_coef.detach().exp()))  # the free states'
-                self.ent_coef_optimizer.zero_grad()
-                ent_coef_loss.backward()
-                self.ent_coef_optimizer.step()
-            else:
-                ent_coef = next_ent_coef = self.ent_coef_tensor
-                logs["ent_coef"].append(self.ent_coef_tensor.item())
-
-            with torch.no_grad():
-                next_actions, next_log_prob = self._pi(encoder.join(v_fixed, next_p))
-                # unshifted, both CNNs read the one scaled batch; shifted, the target draws its own shift
-                target_image = self._scaled(random_shift(image, self.image_shift)) if self.image_shift else online_image
-                next_v = per_transition(target_encoder.encode(target_image))
-                next_features = target_encoder.join(next_v, next_p)
-                next_q = torch.min(torch.cat(self._q(self.critic_target, next_features, next_actions), dim=1),
-                                   dim=1, keepdim=True).values
-                target_q = data.rewards + (1 - data.dones) * self.gamma * (next_q - next_ent_coef * next_log_prob)
-
-            current_q = self._q(self.critic, encoder.join(v, p), data.actions)
-            critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
-            logs["critic_loss"].append(critic_loss.item())
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()
-            self.critic.optimizer.step()
-
-            with frozen(*self.critic.q_networks):  # the actor's gradient only: the critics' would be discarded
-                q_pi = torch.cat(self._q(self.critic, encoder.join(v_fixed, p), actions_pi), dim=1)
-            actor_loss = (ent_coef * log_prob - torch.min(q_pi, dim=1, keepdim=True).values).mean()
-            logs["actor_loss"].append(actor_loss.item())
-            self.actor.optimizer.zero_grad()
-            actor_loss.backward()
-            self.actor.optimizer.step()
-
-            if gradient_step % self.target_update_interval == 0:
-                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-        self._n_updates += gradient_steps
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        for key, values in logs.items():
-            if values:
-                self.logger.record(f"train/{key}", np.mean(values))

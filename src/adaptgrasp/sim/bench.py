@@ -10,7 +10,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from adaptgrasp.sim.scripted import ScriptedController
+from adaptgrasp.sim.episodes import run_episode
+from adaptgrasp.sim.scripted import Oracle, ScriptedController
 from adaptgrasp.sim.task import GraspLiftEnv
 
 
@@ -58,21 +59,28 @@ def _random_steps(env: GraspLiftEnv, steps: int, seed: int) -> tuple[float, floa
     return steps / in_step, steps / (time.perf_counter() - start)
 
 
+class _TimedSteps(gym.Wrapper):
+    """Counts the steps and the seconds spent inside step()."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.steps, self.seconds = 0, 0.0
+
+    def step(self, action):
+        t0 = time.perf_counter()
+        result = self.env.step(action)
+        self.seconds += time.perf_counter() - t0
+        self.steps += 1
+        return result
+
+
 def _scripted_steps(env: GraspLiftEnv, episodes: int, seed: int) -> float:
-    controller = ScriptedController("adaptive")
-    steps, in_step = 0, 0.0
+    """Steps/s inside step() under the adaptive oracle (run through the shared episode runner)."""
+    timed = _TimedSteps(env)
+    oracle = Oracle(ScriptedController("adaptive"))
     for i in range(episodes):
-        env.reset(seed=seed + i)
-        controller.reset(env)
-        done = False
-        while not done:
-            action = controller.act(env)
-            t0 = time.perf_counter()
-            _, _, terminated, truncated, _ = env.step(action)
-            in_step += time.perf_counter() - t0
-            steps += 1
-            done = terminated or truncated
-    return steps / in_step
+        run_episode(timed, oracle, seed + i)
+    return timed.steps / timed.seconds
 
 
 def _make_env():

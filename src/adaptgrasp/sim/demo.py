@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from pathlib import Path
 
-from adaptgrasp.sim.scripted import ScriptedController, ScriptedSettings, run_episodes, summarize
+from adaptgrasp.files import write_json
+from adaptgrasp.sim.episodes import run_episode, summarize
+from adaptgrasp.sim.scripted import (
+    Oracle,
+    ScriptedController,
+    ScriptedSettings,
+    run_episodes,
+)
 from adaptgrasp.sim.task import GraspLiftEnv
 
 HARD_CORNER = {"mu_obj": 0.2, "mu_gripper": 0.6, "mass_scale": 1.6, "gravity_z": -11.0}
@@ -34,12 +40,6 @@ def new_run_dir(root: str | os.PathLike) -> Path:
     raise RuntimeError(f"could not create a new run folder under {root}")
 
 
-def write_json(path: Path, payload: dict) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=2))
-    os.replace(tmp, path)
-
-
 def scripted_table(episodes: int, seed: int, progress: bool = True) -> dict:
     """Success of every controller in three regimes, same episode seeds for all (a paired comparison)."""
     regimes = {
@@ -62,17 +62,16 @@ def record_video(path: Path, episodes: int, seed: int, fps: int = 20) -> None:
     import imageio.v2 as imageio
 
     env = GraspLiftEnv(snapshot=False, render_mode="rgb_array")
-    controller = ScriptedController("adaptive")
     frames = []
-    for i in range(episodes):
-        env.reset(seed=seed + i)
-        controller.reset(env)
-        frames.append(env.render())
-        done = False
-        while not done:
-            _, _, terminated, truncated, info = env.step(controller.act(env))
+
+    class Filmed(Oracle):  # the frame after each reset, then one per step (on_step)
+        def start(self, env, obs=None, info=None):
             frames.append(env.render())
-            done = terminated or truncated
+            super().start(env)
+
+    oracle = Filmed(ScriptedController("adaptive"))
+    for i in range(episodes):
+        run_episode(env, oracle, seed + i, on_step=lambda *_: frames.append(env.render()))
         frames.extend([frames[-1]] * (fps // 2))  # hold the last frame half a second
     env.close()
     imageio.mimsave(path.with_suffix(".mp4"), frames, fps=fps, macro_block_size=8)
@@ -115,7 +114,7 @@ def run_demo(out_root: str, episodes: int, video_episodes: int, sheet_episodes: 
     out = new_run_dir(out_root)
     table = scripted_table(episodes, seed)
     result = {"episodes_per_cell": episodes, "seed": seed, "success": table, "hard_corner_physics": HARD_CORNER}
-    write_json(out / "scripted.json", result)
+    write_json(out / "scripted.json", result, indent=2)
     if video_episodes:
         record_video(out / "episodes", video_episodes, seed)
     if sheet_episodes:

@@ -158,37 +158,23 @@ def generate_gripper_set(out_dir, n: int, held_out: bool = False, resolution: in
     `voxels` (n, r, r, r) bool packed with np.packbits along the last axis. Refuses to overwrite a different set;
     rerunning with the same arguments is a no-op.
     """
-    import json
-    import os
-    from pathlib import Path
-
     from tqdm import tqdm
+
+    from adaptgrasp.files import close_set, open_set, write_atomic
 
     if not isinstance(n, int) or not 1 <= n <= HELD_OUT_FIRST_ID:
         raise ValueError(f"n must be an integer in [1, {HELD_OUT_FIRST_ID}], got {n!r}")
     if not isinstance(resolution, int) or not 2 <= resolution <= 128:
         raise ValueError(f"resolution must be an integer in [2, 128], got {resolution!r}")
-    out = Path(out_dir)
     ids = held_out_ids(n) if held_out else training_ids(n)
     header = {"format_version": 1, "n": n, "held_out": held_out, "resolution": resolution,
               "ranges": {k: list(getattr(GripperRanges(), k)) for k in PARAM_NAMES}}
-    manifest_path = out / "manifest.json"
-    if manifest_path.exists():
-        existing = json.loads(manifest_path.read_text())
-        if {k: existing.get(k) for k in header} == header:
-            return existing
-        raise ValueError(f"{out} already holds a different gripper set ({manifest_path}); choose another --out")
-    if out.exists() and any(out.iterdir()):
-        raise ValueError(f"{out} is not empty and holds no gripper set; choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
+    existing = open_set(out_dir, header, "gripper set")
+    if existing is not None:
+        return existing
     grippers = [make_gripper(i) for i in tqdm(ids, disable=not progress, desc="grippers", unit="gripper")]
     params = np.stack([g.normalized() for g in grippers])
     voxels = np.stack([np.packbits(g.voxels(resolution), axis=-1) for g in grippers])
-    tmp = out / "descriptors.tmp.npz"
-    np.savez_compressed(tmp, ids=np.array(ids), params=params, voxels=voxels)
-    os.replace(tmp, out / "descriptors.npz")
-    manifest = {**header, "grippers": [{"id": g.id, **g.params()} for g in grippers]}
-    tmp = out / "manifest.json.tmp"
-    tmp.write_text(json.dumps(manifest, indent=1))
-    os.replace(tmp, manifest_path)  # written last: its presence marks a complete set
-    return manifest
+    write_atomic(f"{out_dir}/descriptors.npz",
+                 lambda f: np.savez_compressed(f, ids=np.array(ids), params=params, voxels=voxels), "wb")
+    return close_set(out_dir, {**header, "grippers": [{"id": g.id, **g.params()} for g in grippers]})

@@ -125,40 +125,33 @@ class ScriptedController:
         return np.clip(action, -1.0, 1.0)
 
 
+class Oracle:
+    """The scripted controller as a policy of the episode runner (`sim.episodes`): it acts on the unwrapped env's
+    privileged state, whatever wrappers the runner sees."""
+
+    def __init__(self, controller: ScriptedController):
+        self.controller = controller
+        self.env = None
+
+    def start(self, env, obs=None, info=None) -> None:
+        self.env = env.unwrapped
+        self.controller.reset(self.env)
+
+    def act(self, obs) -> np.ndarray:
+        return self.controller.act(self.env)
+
+
 def run_episodes(env, controller: ScriptedController, episodes: int, seed: int, options: dict | None = None,
-                 progress: bool = False):
-    """Roll out `episodes` episodes with seeds seed, seed+1, ...; returns one record per episode."""
+                 progress: bool = False) -> list[dict]:
+    """`episodes` oracle episodes with seeds seed, seed + 1, ...; one record each (`sim.episodes.run_episode`'s,
+    plus the episode's lift speed)."""
     from tqdm import tqdm
 
+    from adaptgrasp.sim.episodes import run_episode
+
+    oracle = Oracle(controller)
     records = []
     for i in tqdm(range(episodes), disable=not progress, desc=f"scripted[{controller.mode}]", unit="ep"):
-        obs, info = env.reset(seed=seed + i, options=options)
-        base = env.unwrapped
-        controller.reset(base)
-        ret, steps, done = 0.0, 0, False
-        while not done:
-            obs, reward, terminated, truncated, info = env.step(controller.act(base))
-            ret += reward
-            steps += 1
-            done = terminated or truncated
-        records.append({
-            "seed": seed + i, "success": bool(info["success"]), "failure": info["failure"], "return": ret,
-            "length": steps, "object_id": info["object_id"], "gripper_id": info["gripper_id"],
-            "physics": info["physics"], "lift_speed": controller._lift_speed,
-        })
+        record, _ = run_episode(env, oracle, seed + i, options)
+        records.append({**record, "lift_speed": controller._lift_speed})
     return records
-
-
-def summarize(records: list[dict]) -> dict:
-    n = len(records)
-    failures: dict[str, int] = {}
-    for r in records:
-        if not r["success"]:
-            failures[r["failure"]] = failures.get(r["failure"], 0) + 1
-    return {
-        "episodes": n,
-        "success_rate": sum(r["success"] for r in records) / n if n else math.nan,
-        "failures": dict(sorted(failures.items())),
-        "mean_return": float(np.mean([r["return"] for r in records])) if n else math.nan,
-        "mean_length": float(np.mean([r["length"] for r in records])) if n else math.nan,
-    }

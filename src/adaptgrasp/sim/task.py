@@ -28,34 +28,28 @@ Success and failure (`info["failure"]`, None while running or on success)
 
 Observation (Dict)
     p (3): object position minus TCP position (world frame, m); e (8): normalized physics context in
-    `physics.PARAM_NAMES` order, constant in an episode; proprio (2, only with `proprioception=True`): finger gap (m)
-    and TCP height (m), with `setpoint_error=True` (5) also the set-point minus the TCP position (m). The one-shot
+    `physics.PARAM_NAMES` order, constant in an episode; proprio (5): finger gap (m), TCP height (m) and the
+    set-point minus the TCP position (m) (2 entries with `setpoint_error=False`, none with `proprioception=False`,
+    the paper's example). The one-shot
     snapshot (RGB, depth, target mask, camera intrinsics and pose) is rendered once at reset and returned as
     `info["snapshot"]` of reset, never again.
 
 Action (Box [-1, 1]^4, or ^5 with action_mode="pos_yaw")
     TCP displacement in the world frame, scaled to at most `max_displacement` per step, interpolated over the step;
     [yaw increment scaled to `max_yaw_step`]; gripper command g: -1 fully open, +1 fully closed (finger position
-    targets; each finger's force is limited by the gripper's grip_force; with `close_radius` > 0 the jaws start to close
-    only near the object's centre). Out-of-range values are clipped; NaN or inf raise ValueError.
+    targets; each finger's force is limited by the gripper's grip_force). Out-of-range values are clipped; NaN or inf
+    raise ValueError.
 
 Reward
-    dense: sum of `RewardWeights` x terms, each raw term in `info["reward_terms"]`: reach = 1 - tanh(10 |p|),
-    precision = 1 - tanh(50 |p|) (weight 0 by default), grasp_precision = held x (1 - tanh(50 |p|)) (weight 0 by
-    default), grasp = held, lift = held x min(lift / lift_height, 1), touch = a pad on the object not held and
-    closing_descent = max(0, -a_z) while the jaws close on an object not held, fast_lift = held x max(0, a_z - free)
-    with free = `RewardWeights.lift_speed_free` (the three subtracted, weight 0 by default),
-    success = 1 on the success step (plus, with `RewardWeights.fill_horizon`, the per-step maximum for each remaining
-    step, weighted by `fill_discount`^k).
+    dense: sum_k w_k term_k over the named terms of `adaptgrasp.sim.rewards.TERMS` (each documented there), weights
+    `TaskConfig.reward_weights`, each raw term in `info["reward_terms"]`, plus the success fill on the success step.
     sparse: the success term.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import OrderedDict
-from dataclasses import dataclass
 
 import gymnasium as gym
 import mujoco
@@ -63,10 +57,24 @@ import numpy as np
 from gymnasium import spaces
 
 from adaptgrasp.sim import physics as phys
-from adaptgrasp.sim.grippers import GripperRanges, make_gripper
-from adaptgrasp.sim.objects import FAMILIES, TRAIN_FAMILIES, Target, load_mesh_folder, target_from_id
-from adaptgrasp.sim.scene import PAD_SENSE_GAP, TIMESTEP, CameraPose, Placement, build_scene, object_pose
-from adaptgrasp.sim.snapshot import SensorConfig, Snapshot, SnapshotRenderer, add_noise, camera_intrinsics
+from adaptgrasp.sim import rewards
+from adaptgrasp.sim.config import TaskConfig
+from adaptgrasp.sim.grippers import make_gripper
+from adaptgrasp.sim.objects import Target, load_mesh_folder, target_from_id
+from adaptgrasp.sim.scene import (
+    PAD_SENSE_GAP,
+    TIMESTEP,
+    CameraPose,
+    Placement,
+    build_scene,
+    object_pose,
+)
+from adaptgrasp.sim.snapshot import (
+    Snapshot,
+    SnapshotRenderer,
+    add_noise,
+    camera_intrinsics,
+)
 
 CONTROL_DT = 0.05
 SUBSTEPS = round(CONTROL_DT / TIMESTEP)
@@ -87,202 +95,6 @@ WORKSPACE_TOP = 0.6
 LIFT_STARTED = 0.005
 """A grasp counts as lifted once the object or the TCP has risen this far (m) since the grasp closed."""
 FAILURES = ("slip", "insufficient_lift", "missed", "knocked_off", "no_grasp", "sim_unstable")
-
-
-@dataclass(frozen=True)
-class RewardWeights:
-    """Weights of the dense reward's named terms."""
-
-    reach: float = 1.0
-    """1 - tanh(10 |p|): brings the TCP to the object."""
-    precision: float = 0.0
-    """1 - tanh(50 |p|): pays the last centimetre, a grasp centred on the object (half value at 11 mm; reach's
-    tanh(10 |p|) costs only 0.04 per step at 4 mm off centre). 0 (the default): off."""
-    grasp_precision: float = 0.0
-    """held x (1 - tanh(50 |p|)): the same sharp term paid only while both pads hold the object, so it pays a centred
-    grasp (and an object that stays put in the jaws during the lift) but never hovering beside the object, which
-    `precision` pays too. 0 (the default): off."""
-    grasp: float = 1.0
-    """1 while both pads hold the object."""
-    touch_penalty: float = 0.0
-    """Subtracted per step while a pad touches the object that is not held: one-pad bumps before the hold, which
-    push or tip the object (bumps of 3+ steps slip 21-23 % of the time; slip_anatomy_grip_force_125_300k.json).
-    0 (the default): off."""
-    closing_descent_penalty: float = 0.0
-    """Subtracted x max(0, -a_z) per step while the jaws close on an object not yet held: closing while still
-    descending (the x1.25 policies' z command up to the hold is -0.47, the oracle's -0.09). 0 (the default): off."""
-    lift_speed_penalty: float = 0.0
-    """Subtracted x max(0, a_z - lift_speed_free) per step while the object is held: a lift faster than that share of
-    full speed (the scripted oracle lifting at 0.3 of full speed slips less than at full speed, and capping a trained
-    policy's z command at 0.3 once it holds takes a quarter of its sampled slips). 0 (the default): off."""
-    lift_speed_free: float = 0.3
-    """The z command (share of full speed) a held object may rise at without `lift_speed_penalty`."""
-    lift: float = 2.0
-    """Held x fraction of the lift height reached."""
-    success: float = 10.0
-    """Bonus on the step the episode succeeds."""
-    fill_horizon: bool = True
-    """On success also pay the per-step maximum (reach + precision + grasp_precision + grasp + lift) for every
-    remaining step, so ending early never earns less than holding the object up until the horizon would."""
-    fill_discount: float = 1.0
-    """Weight d^k on the k-th remaining step of the fill (k = 1, 2, ...). 1: every remaining step at full value,
-    which under a learner's discount gamma < 1 makes succeeding worth far more than holding on (140 against 16 at
-    gamma 0.8 with ~35 steps left), a premium for rushing the lift; d = gamma pays exactly what holding the object
-    up to the horizon is worth to that learner, so only the success bonus rewards finishing sooner."""
-
-
-def _fill_steps(remaining: int, discount: float) -> float:
-    """sum_{k=1..remaining} discount^k: the weight of the success fill (`RewardWeights.fill_discount`)."""
-    if discount == 1.0:
-        return float(remaining)
-    return discount * (1.0 - discount ** remaining) / (1.0 - discount)
-
-
-def _is_int(value) -> bool:
-    """An integer that is not a bool (isinstance(True, int) holds in Python)."""
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
-def _range(name, value, low=-math.inf, high=math.inf, *, ordered=True):
-    """Validate a (low, high) config pair inside [low, high]."""
-    if len(value) != 2 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in value):
-        raise ValueError(f"{name} must be a pair of finite numbers, got {value!r}")
-    if ordered and value[0] > value[1]:
-        raise ValueError(f"{name}=({value[0]}, {value[1]}): min must be <= max")
-    if value[0] < low or value[1] > high:
-        raise ValueError(f"{name}={tuple(value)} must lie within [{low}, {high}]")
-
-
-@dataclass(frozen=True)
-class TaskConfig:
-    """Everything that defines a GraspLift-v0 variant. Validated at construction."""
-
-    horizon: int = 50
-    """Control steps before truncation."""
-    action_mode: str = "pos"
-    """'pos': 3-D TCP displacement + gripper; 'pos_yaw': adds a yaw increment."""
-    max_displacement: float = 0.02
-    """TCP displacement (m) of a full-scale action per control step."""
-    max_yaw_step: float = 0.15
-    """Yaw increment (rad) of a full-scale yaw action (pos_yaw only)."""
-    close_radius: float = 0.0
-    """A grasp primitive, off in the benchmark (0): until a pad touches the object, the fingers close only while the
-    object's centre lies within this distance (m) of the TCP along the fingers' width (the gripper's x axis, which
-    the closing jaws do not re-centre); a close command farther out opens them. The policy sees the offset in p."""
-    reward_mode: str = "dense"
-    """'dense' (weighted named terms) or 'sparse' (1 on success)."""
-    reward_weights: RewardWeights = RewardWeights()
-    lift_height: float = 0.08
-    """h_lift (m) above the resting height for success."""
-    success_hold_steps: int = 3
-    """Consecutive control steps the lift must be held."""
-    randomize_physics: bool = True
-    """Draw physics each episode from physics_ranges; False uses physics.NOMINAL."""
-    physics_ranges: phys.PhysicsRanges = phys.PAPER_RANGES
-    """Sampling ranges (may be out-of-distribution for evaluation)."""
-    normalization_ranges: phys.PhysicsRanges = phys.PAPER_RANGES
-    """Ranges defining e (Eq. env_norm_method); values beyond them saturate e at +-1."""
-    object_families: tuple[str, ...] = TRAIN_FAMILIES
-    """Procedural families the target is drawn from."""
-    object_seeds: tuple[int, int] = (0, 200)
-    """Seeds [start, stop) per family: the default pool is 6 training families x 200 = 1,200 targets."""
-    object_ids: tuple[str, ...] = ()
-    """Explicit target ids ('family/seed'); overrides families and seeds when given."""
-    mesh_folder: str | None = None
-    """A folder of OBJ/STL meshes used as the target set instead of procedural targets."""
-    n_grippers: int = 100
-    """Training morphologies 0 .. n-1 (ignored when gripper_ids is given)."""
-    gripper_ids: tuple[int, ...] = ()
-    """Explicit gripper morphology ids (e.g. held-out ones)."""
-    gripper_ranges: GripperRanges = GripperRanges()
-    object_region: float = 0.1
-    """Half-side (m) of the square region the target's centre is drawn from (0.2 m x 0.2 m)."""
-    tcp_start_xy: float = 0.1
-    """Half-side (m) of the square the TCP starts above."""
-    tcp_start_z: tuple[float, float] = (0.14, 0.22)
-    """TCP start height range (m)."""
-    start_yaw: float = 0.0
-    """Gripper start yaw drawn uniformly in +-start_yaw (rad); 0 keeps q = identity."""
-    clutter: int = 0
-    """Number of distractor objects."""
-    proprioception: bool = False
-    """Add finger gap and TCP height to the observation (off in the paper-faithful variants)."""
-    setpoint_error: bool = False
-    """With proprioception, also the arm's tracking error, set-point minus TCP (3, m): ~0 in free motion, up to
-    SETPOINT_LEAD when the gripper pushes against the table or the object (what joint effort tells a real arm)."""
-    snapshot: bool = True
-    """Render the one-shot snapshot at reset."""
-    sleep: bool = True
-    """Let untouched resting objects sleep (MuJoCo island sleeping, as PhysX does): ~25 % faster, but a sleeping
-    object's contacts are not reported; turn off to read resting contact forces."""
-    camera: CameraPose = CameraPose()
-    sensor: SensorConfig = SensorConfig()
-
-    def __post_init__(self):
-        if not _is_int(self.horizon) or not 1 <= self.horizon <= 10_000:
-            raise ValueError(f"horizon must be an integer in [1, 10000], got {self.horizon!r}")
-        if self.action_mode not in ("pos", "pos_yaw"):
-            raise ValueError(f"action_mode must be 'pos' or 'pos_yaw', got {self.action_mode!r}")
-        if self.setpoint_error and not self.proprioception:
-            raise ValueError("setpoint_error=True needs proprioception=True (it extends the proprio entry)")
-        if self.reward_mode not in ("dense", "sparse"):
-            raise ValueError(f"reward_mode must be 'dense' or 'sparse', got {self.reward_mode!r}")
-        if not 0 < self.max_displacement <= 0.1:
-            raise ValueError(f"max_displacement must lie in (0, 0.1] m, got {self.max_displacement}")
-        if not (math.isfinite(self.close_radius) and 0 <= self.close_radius <= 0.05):
-            raise ValueError(f"close_radius must lie in [0, 0.05] m (0: off), got {self.close_radius}")
-        if not 0 < self.max_yaw_step <= math.pi:
-            raise ValueError(f"max_yaw_step must lie in (0, pi] rad, got {self.max_yaw_step}")
-        if not 0 < self.lift_height <= 0.3:
-            raise ValueError(f"lift_height must lie in (0, 0.3] m, got {self.lift_height}")
-        if not _is_int(self.success_hold_steps) or not 1 <= self.success_hold_steps <= self.horizon:
-            raise ValueError(f"success_hold_steps must be an integer in [1, horizon={self.horizon}], "
-                             f"got {self.success_hold_steps!r}")
-        unknown = [f for f in self.object_families if f not in FAMILIES]
-        if unknown or not self.object_families:
-            raise ValueError(f"object_families {list(self.object_families)}: need a non-empty subset of "
-                             f"{list(FAMILIES)}")
-        start, stop = self.object_seeds
-        if not (_is_int(start) and _is_int(stop) and 0 <= start < stop and stop - start <= 1_000_000):
-            raise ValueError(
-                f"object_seeds must be integers (start, stop) with 0 <= start < stop and at most 1,000,000 seeds, "
-                f"got {self.object_seeds!r}"
-            )
-        if not _is_int(self.n_grippers) or not 1 <= self.n_grippers <= 100_000:
-            raise ValueError(f"n_grippers must be an integer in [1, 100000], got {self.n_grippers!r}")
-        if any((not _is_int(g)) or g < 0 for g in self.gripper_ids):
-            raise ValueError(f"gripper_ids must be integers >= 0, got {self.gripper_ids!r}")
-        if not 0 <= self.object_region <= 0.2:
-            raise ValueError(f"object_region must lie in [0, 0.2] m, got {self.object_region}")
-        if not 0 <= self.tcp_start_xy <= 0.2:
-            raise ValueError(f"tcp_start_xy must lie in [0, 0.2] m, got {self.tcp_start_xy}")
-        _range("tcp_start_z", self.tcp_start_z, 0.12, 0.35)
-        if not 0 <= self.start_yaw <= math.pi:
-            raise ValueError(f"start_yaw must lie in [0, pi] rad, got {self.start_yaw}")
-        if not _is_int(self.clutter) or not 0 <= self.clutter <= 6:
-            raise ValueError(f"clutter must be an integer in [0, 6], got {self.clutter!r}")
-        if not 1.0 <= self.camera.fovy <= 160.0:
-            raise ValueError(f"camera.fovy must lie in [1, 160] degrees, got {self.camera.fovy}")
-        for name in ("reach", "precision", "grasp_precision", "grasp", "lift", "success"):
-            if not math.isfinite(getattr(self.reward_weights, name)):
-                raise ValueError(f"reward_weights.{name} must be finite")
-        for name in ("touch_penalty", "closing_descent_penalty", "lift_speed_penalty"):
-            if not (math.isfinite(getattr(self.reward_weights, name)) and getattr(self.reward_weights, name) >= 0):
-                raise ValueError(f"reward_weights.{name} must be finite and >= 0 (it is subtracted), "
-                                 f"got {getattr(self.reward_weights, name)}")
-        if not 0 <= self.reward_weights.lift_speed_free < 1:
-            raise ValueError(f"reward_weights.lift_speed_free must lie in [0, 1) (a share of full speed), "
-                             f"got {self.reward_weights.lift_speed_free}")
-        discount = self.reward_weights.fill_discount
-        if not 0 < discount <= 1:
-            raise ValueError(f"reward_weights.fill_discount must lie in (0, 1], got {discount}")
-
-    def replace(self, **overrides) -> TaskConfig:
-        names = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(overrides) - names)
-        if unknown:
-            raise ValueError(f"unknown TaskConfig field(s) {unknown}; accepted: {sorted(names)}")
-        return dataclasses.replace(self, **overrides)
 
 
 class GraspLiftEnv(gym.Env):
@@ -530,13 +342,6 @@ class GraspLiftEnv(gym.Env):
         goal[2] = max(goal[2], -0.02)
         goal.append(start[3] + cfg.max_yaw_step * act[3] if cfg.action_mode == "pos_yaw" else start[3])
         finger_goal = (act[-1] + 1.0) / 2.0 * self.gripper.max_aperture / 2.0
-        # Checked only before the pads touch: closing jaws can squeeze a tapered object sideways, and reopening then
-        # would drop a grasp the benchmark holds.
-        if cfg.close_radius and not self._ever_grasped and not any(self._last_state["pads"]):
-            px, py = self._last_state["p"][:2].tolist()
-            yaw = start[3]  # the fingers close along the gripper's y axis; their width lies along its x axis
-            if abs(math.cos(yaw) * px + math.sin(yaw) * py) > cfg.close_radius:
-                finger_goal = 0.0  # off centre along the width: the primitive keeps the jaws open
         finger_step = FINGER_SPEED * CONTROL_DT / INTERPOLATION_CHUNKS
         finger = self._finger_setpoint
         descent_while_closing = max(0.0, -act[2]) if finger_goal > finger else 0.0
@@ -558,17 +363,13 @@ class GraspLiftEnv(gym.Env):
         if unstable:  # MuJoCo's automatic reset state means nothing: report the last finite observation
             state["p"] = self._last_p
         self._last_p = state["p"]
-        terms = self._reward_terms(state, descent_while_closing, float(act[2]))
+        outcome = rewards.StepOutcome(
+            distance=math.sqrt(float(state["p"] @ state["p"])), held=state["grasped"],
+            lift_fraction=min(max(state["lift"] / cfg.lift_height, 0.0), 1.0), success=state["success"],
+            touching=any(state["pads"]), closing_descent=descent_while_closing, lift_command=float(act[2]))
+        terms = rewards.terms(outcome)
         if cfg.reward_mode == "dense":
-            w = cfg.reward_weights
-            reward = (w.reach * terms["reach"] + w.precision * terms["precision"]
-                      + w.grasp_precision * terms["grasp_precision"] + w.grasp * terms["grasp"]
-                      + w.lift * terms["lift"] + w.success * terms["success"]
-                      - w.touch_penalty * terms["touch"] - w.closing_descent_penalty * terms["closing_descent"]
-                      - w.lift_speed_penalty * terms["fast_lift"])
-            if terms["success"] and w.fill_horizon:
-                per_step_max = w.reach + w.precision + w.grasp_precision + w.grasp + w.lift
-                reward += per_step_max * _fill_steps(cfg.horizon - self._steps, w.fill_discount)
+            reward = rewards.dense_reward(terms, cfg.reward_weights, cfg.horizon - self._steps, cfg.fill_discount)
         else:
             reward = terms["success"]
         terminated = state["success"] or self._failure is not None
@@ -642,23 +443,6 @@ class GraspLiftEnv(gym.Env):
             "success": success, "pads": (left, right),
         }
         return state
-
-    def _reward_terms(self, state: dict, descent_while_closing: float, lift_command: float) -> dict[str, float]:
-        distance = math.sqrt(float(state["p"] @ state["p"]))
-        held = float(state["grasped"])
-        free = 1.0 - held
-        precision = 1.0 - math.tanh(50.0 * distance)
-        return {
-            "reach": 1.0 - math.tanh(10.0 * distance),
-            "precision": precision,
-            "grasp_precision": held * precision,
-            "grasp": held,
-            "lift": held * min(max(state["lift"] / self.config.lift_height, 0.0), 1.0),
-            "success": float(state["success"]),
-            "touch": free * float(any(state["pads"])),
-            "closing_descent": free * descent_while_closing,
-            "fast_lift": held * max(0.0, lift_command - self.config.reward_weights.lift_speed_free),
-        }
 
     def _observation(self, state: dict) -> dict[str, np.ndarray]:
         obs = {"p": state["p"], "e": self.e.copy()}
