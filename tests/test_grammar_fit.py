@@ -91,7 +91,7 @@ def test_bench_grammar_reports_the_issue_figures(fitted, capsys):
     from adaptgrasp.cli import main
 
     out, metrics = fitted
-    assert main(["bench", "grammar", "--fit", str(out), "--episodes", "2", "--json"]) == 0
+    assert main(["bench", "grammar", "--fit", str(out), "--encode-episodes", "2", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert set(result["held_out_iou"]) == {f"{m}_{d}" for m in ("perceived", "privileged") for d in (8, 16)}
     assert result["e_rmse"]["latent_env"] == metrics["fusion"]["latent_env"]["e_rmse"]

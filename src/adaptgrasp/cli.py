@@ -34,8 +34,9 @@ class Scripted:
     """Roll out the scripted oracle; print the success rate, failure breakdown and the physics of failures."""
 
     episodes: int = 100
-    mode: Literal["fixed", "adaptive"] = "fixed"
-    """fixed: one lift speed; adaptive: lift speed from e, the target's mass and the gripper's force limit."""
+    mode: Literal["fixed", "adaptive", "reactive"] = "fixed"
+    """fixed: one lift speed; adaptive: lift speed from e, the target's mass and the gripper's force limit;
+    reactive: e-blind, speeding up while the object follows the jaws and slowing down once it slips."""
     lift_speed: float = 1.0
     """Lift speed of the fixed mode, as a fraction of the maximum displacement per step, in (0, 1]."""
     nominal: bool = False
@@ -111,7 +112,8 @@ class BenchGrammar:
 
     fit: str = "outputs/grammar"
     """A finished `grammar fit` folder."""
-    episodes: int = 30
+    encode_episodes: int = 30
+    """Episodes the encoder's time per episode is measured on."""
 
 
 @dataclass
@@ -126,14 +128,30 @@ class BenchObservability:
 
 
 @dataclass
-class Bench:
-    """Benchmarks: `adaptgrasp bench env` (the task's throughput and latency), `adaptgrasp bench grammar`,
-    `adaptgrasp bench observability` (behaviour cloning of the oracle per observation), `adaptgrasp bench sac`
-    (ms per SAC update: default vs fused Adam, 2 vs 1 torch threads)."""
+class BenchContext:
+    """For `bench context`: the value of knowing e to the task's scripted controllers (`adaptgrasp.sim.context_value`):
+    the e-aware oracle against the best e-blind setting and a reactive blind oracle, on the same seeded episodes."""
 
-    what: tyro.conf.Positional[Literal["env", "grammar", "observability", "sac"]]
+    task: str = "adaptgrasp/GraspLift-v0"
+    """The task's Gymnasium id."""
+    episodes: int = 1000
+    """Evaluation episodes (paired across the controllers)."""
+    search_episodes: int = 300
+    """Episodes the blind setting is searched on (other seeds than the evaluation's)."""
+    grid_episodes: int = 30
+    """Episodes per cell of the gravity x mu_obj x mass_scale grid."""
+
+
+@dataclass
+class Bench:
+    """Benchmarks: `adaptgrasp bench env` (the task's throughput and latency), `adaptgrasp bench context` (the value
+    of knowing e), `adaptgrasp bench grammar`, `adaptgrasp bench observability` (behaviour cloning of the oracle per
+    observation), `adaptgrasp bench sac` (ms per SAC update: default vs fused Adam, 2 vs 1 torch threads)."""
+
+    what: tyro.conf.Positional[Literal["env", "context", "grammar", "observability", "sac"]]
     """Which benchmark."""
     options: tyro.conf.OmitArgPrefixes[BenchEnv] = field(default_factory=BenchEnv)
+    context: tyro.conf.OmitArgPrefixes[BenchContext] = field(default_factory=BenchContext)
     grammar: tyro.conf.OmitArgPrefixes[BenchGrammar] = field(default_factory=BenchGrammar)
     observability: tyro.conf.OmitArgPrefixes[BenchObservability] = field(default_factory=BenchObservability)
 
@@ -365,12 +383,18 @@ def _bench(cmd: Bench) -> int:
     if cmd.what == "grammar":
         from adaptgrasp.grammar import bench as grammar_bench
 
-        result = grammar_bench.run(cmd.grammar.fit, cmd.grammar.episodes, seed=what.seed)
+        result = grammar_bench.run(cmd.grammar.fit, cmd.grammar.encode_episodes, seed=what.seed)
     elif cmd.what == "observability":
         from adaptgrasp.learning import bench as learning_bench
 
         o = cmd.observability
         result = learning_bench.run(cmd.grammar.fit, o.oracle_episodes, o.rollouts, seed=what.seed)
+    elif cmd.what == "context":
+        from adaptgrasp.sim.context_value import value_of_context
+
+        c = cmd.context
+        result = value_of_context(c.task, c.episodes, c.search_episodes, c.grid_episodes, progress=not what.json)
+        result["machine"] = bench.machine()
     elif cmd.what == "sac":
         from adaptgrasp.learning import bench as learning_bench
 

@@ -205,6 +205,22 @@ def normalize(params: PhysicsParams, ranges: PhysicsRanges = PAPER_RANGES) -> tu
     return np.clip(e, -1.0, 1.0).astype(np.float32), saturated
 
 
+def denormalize(e, ranges: PhysicsRanges = PAPER_RANGES) -> PhysicsParams:
+    """The physics an e stands for (the inverse of `normalize` inside the ranges; a saturated entry reads as the
+    range's edge): what a controller that is told e knows."""
+    e = np.clip(np.asarray(e, dtype=np.float64), -1.0, 1.0)
+    values = []
+    for i, name in enumerate(PARAM_NAMES):
+        lo, hi = ranges.bounds[name]
+        if ranges.transform.get(name, "identity") == "log":
+            sign = 1.0 if lo > 0 else -1.0
+            p_lo, p_hi = np.log(abs(lo)), np.log(abs(hi))
+            values.append(sign * float(np.exp(p_lo + (e[i] + 1.0) / 2.0 * (p_hi - p_lo))))
+        else:
+            values.append(float(lo + (e[i] + 1.0) / 2.0 * (hi - lo)))
+    return PhysicsParams.from_array(values)
+
+
 def restitution_to_dampratio(restitution: float) -> float:
     """Damping ratio zeta of a linear spring-damper whose coefficient of restitution is
     e = exp(-zeta pi / sqrt(1 - zeta^2)).

@@ -1,10 +1,13 @@
 """The benchmark's oracle: a scripted approach - descend - close - lift controller with privileged state.
 
-Two settings policies show that e matters:
-- `fixed`: one lift speed for every episode (the fastest, tuned at nominal physics);
+Its one e-dependent knob is the lift speed: a fast lift succeeds sooner, but its onset can shake a slippery or heavy
+object out of the jaws. Three modes:
+- `fixed`: one lift speed for every episode (e-blind);
 - `adaptive`: reads e back into physical units and lifts as fast as the friction budget allows: the grip ratio
   R = 2 mu_pair F / (m |g|) of the episode's friction, mass scale and gravity (from e), the target's nominal mass and
-  the gripper's force limit F sets the lift speed.
+  the gripper's force limit F sets the lift speed (e-aware);
+- `reactive`: e-blind, but it senses: it starts the lift at the slowest speed and speeds up step by step while the
+  object rises with the jaws, and slows down for good once it lags behind them (a slip reflex).
 """
 
 from __future__ import annotations
@@ -23,6 +26,11 @@ and tapered faces eat into the static margin. Calibrated on 300 nominal episodes
 R = 7.7 (tapered prisms and morphed cubes)."""
 MIN_LIFT_SPEED = 0.3
 """Slowest lift the adaptive controller uses: slower would not finish within the horizon."""
+REACTIVE_RAMP = 0.15
+"""The reactive controller's lift speed grows by this per step while the object follows the jaws."""
+REACTIVE_LAG = 0.5
+"""... and it counts a slip when the object rose less than this share of the TCP's rise over the last step."""
+MODES = ("fixed", "adaptive", "reactive")
 
 
 @dataclass(frozen=True)
@@ -54,29 +62,38 @@ def grip_ratio(params: dict, nominal_mass: float, grip_force: float) -> float:
 
 
 class ScriptedController:
-    """Acts on a GraspLiftEnv (unwrapped) using its privileged state; call reset() after each env.reset()."""
+    """Acts on a GraspLiftEnv (unwrapped) using its privileged state; call reset() after each env.reset().
+    blind_entries: in adaptive mode, these entries of e are read as 0 (their range's middle), as by a controller not
+    told them (`sim.context_value`'s per-parameter value)."""
 
-    def __init__(self, mode: str = "fixed", settings: ScriptedSettings = ScriptedSettings()):
-        if mode not in ("fixed", "adaptive"):
-            raise ValueError(f"scripted mode must be 'fixed' or 'adaptive', got {mode!r}")
+    def __init__(self, mode: str = "fixed", settings: ScriptedSettings = ScriptedSettings(),
+                 blind_entries: tuple[str, ...] = ()):
+        if mode not in MODES:
+            raise ValueError(f"scripted mode must be one of {list(MODES)}, got {mode!r}")
+        unknown = sorted(set(blind_entries) - set(phys.PARAM_NAMES))
+        if unknown:
+            raise ValueError(f"blind_entries: unknown physics parameter(s) {unknown}; accepted {list(phys.PARAM_NAMES)}")
         if not 0 < settings.lift_speed <= 1:
             raise ValueError(f"lift_speed must lie in (0, 1], got {settings.lift_speed}")
         if not (math.isfinite(settings.aim_offset) and abs(settings.aim_offset) <= 0.05):
             raise ValueError(f"aim_offset must lie in [-0.05, 0.05] m, got {settings.aim_offset}")
         if not (math.isfinite(settings.grasp_raise) and 0 <= settings.grasp_raise <= 0.05):
             raise ValueError(f"grasp_raise must lie in [0, 0.05] m, got {settings.grasp_raise}")
-        self.mode, self.settings = mode, settings
+        self.mode, self.settings, self.blind_entries = mode, settings, tuple(blind_entries)
 
     def lift_speed_for(self, env) -> float:
-        """The lift speed for this episode: fixed, or the fastest the friction budget allows (from e)."""
+        """The lift speed the episode starts its lift at: fixed, the fastest the friction budget allows (from e),
+        or the reactive mode's slowest."""
         if self.mode == "fixed":
             return self.settings.lift_speed
-        cfg = env.config
-        ranges = cfg.normalization_ranges
+        if self.mode == "reactive":
+            return MIN_LIFT_SPEED
+        e = np.array(env.e, dtype=np.float64)
+        for name in self.blind_entries:
+            e[phys.PARAM_NAMES.index(name)] = 0.0
         # Decode e (what a policy observes) back to physical units; saturated entries decode to the range edge.
-        lows, highs = ranges.lows(), ranges.highs()
-        values = lows + (np.asarray(env.e, dtype=np.float64) + 1.0) / 2.0 * (highs - lows)
-        ratio = grip_ratio(dict(zip(phys.PARAM_NAMES, values)), env.target.nominal_mass, env.gripper.grip_force)
+        told = phys.denormalize(e, env.config.normalization_ranges).to_dict()
+        ratio = grip_ratio(told, env.target.nominal_mass, env.gripper.grip_force)
         # Lift speed grows linearly from the minimum at R = 1 (static hold only) to full speed at FULL_SPEED_GRIP_RATIO.
         return float(np.clip((ratio - 1.0) / (FULL_SPEED_GRIP_RATIO - 1.0), MIN_LIFT_SPEED, 1.0))
 
@@ -84,6 +101,8 @@ class ScriptedController:
         self._phase = "approach"
         self._closing = 0
         self._lift_speed = self.lift_speed_for(env)
+        self._slipped = False
+        self._heights = None  # (object z, TCP z) at the last step of the lift, for the reactive mode
 
     def act(self, env) -> np.ndarray:
         s, cfg = self.settings, env.config
@@ -119,10 +138,24 @@ class ScriptedController:
             if env._last_state["grasped"] or self._closing >= s.close_steps:
                 self._phase = "lift"
         elif self._phase == "lift":
+            if self.mode == "reactive":
+                self._react(float(obj[2]), float(tcp[2]))
             action[:3] = 0.0
             action[2] = self._lift_speed
             action[-1] = s.grip
         return np.clip(action, -1.0, 1.0)
+
+    def _react(self, object_z: float, tcp_z: float) -> None:
+        """The slip reflex: faster while the object rose with the TCP over the last step, slowest for good once it
+        lagged behind."""
+        if self._heights is not None and not self._slipped:
+            tcp_rise = tcp_z - self._heights[1]
+            if tcp_rise > 1e-4:
+                if object_z - self._heights[0] < REACTIVE_LAG * tcp_rise:
+                    self._slipped, self._lift_speed = True, MIN_LIFT_SPEED
+                else:
+                    self._lift_speed = min(1.0, self._lift_speed + REACTIVE_RAMP)
+        self._heights = (object_z, tcp_z)
 
 
 class Oracle:
