@@ -154,6 +154,31 @@ def test_evaluate_run_writes_records_and_never_overwrites(tmp_path, tiny_state_r
         evaluate_run(tmp_path, tmp_path / "other", EvalSpec(episodes=1), progress=False)
 
 
+def test_a_mesh_folder_with_broken_files_evaluates_the_good_ones_and_reports_the_rest(tmp_path, tiny_state_run,
+                                                                                       capsys):
+    import trimesh
+
+    from adaptgrasp.cli import main
+
+    run = tiny_state_run(tmp_path / "run", 200)
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    trimesh.creation.box((0.04, 0.03, 0.05)).export(meshes / "crate.obj")
+    trimesh.creation.cylinder(radius=0.02, height=0.06).export(meshes / "can.stl")
+    (meshes / "nan.obj").write_text("v nan 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 3 4\nf 1 4 2\nf 2 4 3\n")
+    assert main(["eval", str(run), "--out", str(tmp_path / "eval"), "--objects", str(meshes), "--episodes", "4"]) == 0
+    printed = capsys.readouterr().out
+    assert "skipped 1 mesh file(s)" in printed and "nan.obj: has NaN or infinite vertex coordinates" in printed
+    summary = json.loads((tmp_path / "eval" / "summary.json").read_text())
+    assert summary["skipped_meshes"] == [{"file": "nan.obj", "reason": "has NaN or infinite vertex coordinates"}]
+    records = read_records(tmp_path / "eval" / "episodes.jsonl")
+    assert len(records) == 4 and {r["object_id"] for r in records} <= {"mesh/crate", "mesh/can"}
+    assert all(r["object_family"] == "mesh" and len(r["object_extents"]) == 3 for r in records)
+    # --strict: today's refusal, before any episode
+    assert main(["eval", str(run), "--out", str(tmp_path / "strict"), "--objects", str(meshes), "--strict"]) == 2
+    assert "nan.obj" in capsys.readouterr().err and not (tmp_path / "strict").exists()
+
+
 def test_evaluation_runs_the_policy_on_its_runs_task_with_the_shift_on_top(tmp_path, tiny_state_run, monkeypatch):
     from adaptgrasp.learning import variants
 

@@ -19,6 +19,7 @@ from adaptgrasp.sim.objects import (
     Target,
     generate_target_set,
     load_mesh_folder,
+    scan_mesh_folder,
     load_target_set,
     make_target,
     sample_target_ids,
@@ -294,6 +295,31 @@ def test_broken_mesh_files_raise(tmp_path, name: str, content: str, reason: str)
     assert name in str(info.value)
 
 
+def test_a_mesh_folder_is_a_dataset_its_broken_files_are_skipped_and_reported(tmp_path) -> None:
+    trimesh.creation.box((0.04, 0.03, 0.05)).export(tmp_path / "crate.obj")
+    trimesh.creation.cylinder(radius=0.02, height=0.06).export(tmp_path / "can.stl")
+    (tmp_path / "nan.obj").write_text("v nan 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 3 4\nf 1 4 2\nf 2 4 3\n")
+    (tmp_path / "empty.stl").write_text("")
+    (tmp_path / "flat.obj").write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n")
+    (tmp_path / "garbage.obj").write_text("hello\n")
+    trimesh.creation.box((0.04, 0.03, 0.05)).export(tmp_path / "crate.STL")  # the id mesh/crate again
+    (tmp_path / "notes.txt").write_text("not a mesh: not looked at")
+    targets, skipped = scan_mesh_folder(tmp_path)
+    assert [t.id for t in targets] == ["mesh/can", "mesh/crate"]
+    reasons = {s["file"]: s["reason"] for s in skipped}
+    # files are read in name order: crate.STL gives mesh/crate first, so crate.obj is the duplicate
+    assert set(reasons) == {"nan.obj", "empty.stl", "flat.obj", "garbage.obj", "crate.obj"}
+    assert "NaN" in reasons["nan.obj"] and "no triangles" in reasons["empty.stl"]
+    assert "degenerate" in reasons["flat.obj"] and "crate.STL and crate.obj both give target id mesh/crate" in \
+        reasons["crate.obj"]
+    with pytest.raises(ValueError, match="crate.STL and crate.obj"):  # strict: refused at the first unusable file
+        scan_mesh_folder(tmp_path, strict=True)
+    for good in ("crate.STL", "crate.obj", "can.stl"):
+        (tmp_path / good).unlink()
+    with pytest.raises(ValueError, match=r"holds no usable mesh \(4 skipped: "):
+        scan_mesh_folder(tmp_path)
+
+
 def test_broken_mesh_folders_raise(tmp_path) -> None:
     with pytest.raises(ValueError, match="no such file"):
         target_from_mesh_file(tmp_path / "missing.obj")
@@ -306,6 +332,7 @@ def test_broken_mesh_folders_raise(tmp_path) -> None:
     (tmp_path / "bad.obj").write_text("garbage\n")
     with pytest.raises(ValueError, match="bad.obj"):
         load_mesh_folder(tmp_path)
+    (tmp_path / "bad.obj").unlink()
     trimesh.creation.box((0.04, 0.03, 0.05)).export(tmp_path / "dup.obj")
     trimesh.creation.box((0.04, 0.03, 0.05)).export(tmp_path / "dup.STL")
     with pytest.raises(ValueError, match="mesh/dup"):

@@ -936,6 +936,12 @@ def test_mesh_folder_targets(make_env, tmp_path):
     assert info["object_id"] == "mesh/crate"
     obs, reward, *_ = env.step(np.zeros(4))
     assert math.isfinite(reward) and env.observation_space.contains(obs)
+    assert env.skipped_meshes == []
+    (tmp_path / "broken.obj").write_text("garbage\n")  # one bad file leaves the rest of the folder usable
+    env = make_env(snapshot=False, mesh_folder=str(tmp_path))
+    assert [s["file"] for s in env.skipped_meshes] == ["broken.obj"] and len(env._object_pool) == 2
+    with pytest.raises(ValueError, match="broken.obj"):
+        make_env(snapshot=False, mesh_folder=str(tmp_path), mesh_folder_strict=True)
 
 
 def test_held_out_grippers(make_env):

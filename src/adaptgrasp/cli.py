@@ -456,6 +456,10 @@ def _eval(cmd: Eval) -> int:
               f"over {cell['episodes']} episodes; outcomes {cell['outcome_rates']}")
     if "note" in summary:
         print(summary["note"])
+    if summary["skipped_meshes"]:
+        print(f"skipped {len(summary['skipped_meshes'])} mesh file(s) it could not use (listed in summary.json):")
+        for skipped in summary["skipped_meshes"]:
+            print(f"  {skipped['file']}: {skipped['reason']}")
     print(f"wrote {cmd.out}/episodes.jsonl and {cmd.out}/summary.json")
     return 0
 

@@ -11,10 +11,11 @@ Shift axes (all in `EvalSpec`, each validated before any episode runs):
 - clutter: k distractor objects.
 
 Output folder: episodes.jsonl (one record per episode: cell, seed, success, return, length, failure class, physics,
-true and observed e, saturation, object, gripper, camera, and how far its last observations moved) and
-summary.json (per cell: success with a bootstrap 95 % interval, failure rates, mean return; which e entries
-saturated, since beyond the normalization ranges e is clipped at +-1 and the policy cannot tell further shifts
-apart; and the rate of failures that ended stalled, the policy repeating one action on an unchanging observation).
+true and observed e, saturation, object with its family and extents, gripper, camera, and how far its last
+observations moved) and summary.json (per cell: success with a bootstrap 95 % interval, failure rates, mean return;
+which e entries saturated, since beyond the normalization ranges e is clipped at +-1 and the policy cannot tell
+further shifts apart; the rate of failures that ended stalled, the policy repeating one action on an unchanging
+observation; and the mesh files of a mesh folder it skipped, each with its reason).
 """
 
 from __future__ import annotations
@@ -123,6 +124,9 @@ class EvalSpec:
     """Snapshot side in pixels (the visual variant needs a multiple of 64)."""
     clutter: int = 0
     """Distractor objects beside the target."""
+    strict: bool = False
+    """With a mesh folder as objects: refuse it at its first unusable file (default: skip such files, listing each
+    with its reason in summary.json)."""
 
     def __post_init__(self):
         from adaptgrasp.checks import require_ints
@@ -175,7 +179,7 @@ class EvalSpec:
         elif self.objects == "held_out_families":
             overrides.update(object_families=HELD_OUT_FAMILIES, object_seeds=(0, 200), object_ids=())
         elif self.objects != "train":
-            overrides.update(mesh_folder=str(self.objects), object_ids=())
+            overrides.update(mesh_folder=str(self.objects), mesh_folder_strict=self.strict, object_ids=())
         if self.grippers == "held_out":
             overrides["gripper_ids"] = tuple(held_out_ids(100))
         _, ranges = parse_physics(self.physics)
@@ -251,6 +255,8 @@ def run_episodes(policy, env, spec: EvalSpec, progress: bool = False) -> list[di
                 "e": [round(float(v), 5) for v in first["e_true"]],
                 "e_observed": [round(float(v), 5) for v in first["e"]],
                 "e_saturated": [name for name, flag in env.unwrapped.e_saturated.items() if flag],
+                "object_family": env.unwrapped.target.family,
+                "object_extents": [round(float(v), 5) for v in env.unwrapped.target.extents],
                 "camera": _camera(first),
             })
             bar.update()
@@ -314,13 +320,14 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
     env = make_variant_env(**run_env_kwargs(config, base.replace(**spec.task_overrides(base))),
                            inner=lambda e: ContextShift(e, spec.e_noise, spec.e_mode, spec.seed,
                                                         parse_physics(spec.e_claim)[0]))
+    skipped = env.unwrapped.skipped_meshes
     try:
         records = run_episodes(policy, env, spec, progress)
     finally:
         env.close()
     summary = {"run": str(run), "variant": config.variant, "label": config.label, "seed": config.seed,
                "policy_step": int(policy.num_timesteps), "pinned_step": step, "train_config": config.to_dict(),
-               **summarize(records, spec)}
+               **summarize(records, spec), "skipped_meshes": skipped}
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "episodes.jsonl", "".join(json.dumps(r) + "\n" for r in records))
     write_json(out / "summary.json", summary)

@@ -70,7 +70,10 @@ class TaskConfig:
     object_ids: tuple[str, ...] = ()
     """Explicit target ids ('family/seed'); overrides families and seeds when given."""
     mesh_folder: str | None = None
-    """A folder of OBJ/STL meshes used as the target set instead of procedural targets."""
+    """A folder of OBJ/STL meshes used as the target set instead of procedural targets; files it cannot use are
+    skipped and listed in the env's `skipped_meshes` (`objects.scan_mesh_folder`)."""
+    mesh_folder_strict: bool = False
+    """With mesh_folder: refuse the whole folder at its first unusable file instead."""
     n_grippers: int = 100
     """Training morphologies 0 .. n-1 (ignored when gripper_ids is given)."""
     gripper_ids: tuple[int, ...] = ()

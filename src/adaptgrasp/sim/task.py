@@ -60,7 +60,7 @@ from adaptgrasp.sim import physics as phys
 from adaptgrasp.sim import rewards
 from adaptgrasp.sim.config import TaskConfig
 from adaptgrasp.sim.grippers import make_gripper
-from adaptgrasp.sim.objects import Target, load_mesh_folder, target_from_id
+from adaptgrasp.sim.objects import Target, scan_mesh_folder, target_from_id
 from adaptgrasp.sim.scene import (
     PAD_SENSE_GAP,
     TIMESTEP,
@@ -107,6 +107,7 @@ class GraspLiftEnv(gym.Env):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.config = config
         self.render_mode = render_mode
+        self.skipped_meshes: list[dict] = []  # files of config.mesh_folder it could not use, with the reason
         self._object_pool = self._build_object_pool(config)
         self._gripper_pool = list(config.gripper_ids) or list(range(config.n_grippers))
         self._targets: OrderedDict[str, Target] = OrderedDict()
@@ -130,11 +131,11 @@ class GraspLiftEnv(gym.Env):
         self.snapshot: Snapshot | None = None
 
     # ----------------------------------------------------------------------------------------------- pools
-    @staticmethod
-    def _build_object_pool(config: TaskConfig) -> list | None:
+    def _build_object_pool(self, config: TaskConfig) -> list | None:
         """An explicit list of targets or ids, or None for the procedural families x seeds (indexed lazily)."""
-        if config.mesh_folder is not None:
-            return load_mesh_folder(config.mesh_folder)  # validated (and scaled) here, before any episode
+        if config.mesh_folder is not None:  # validated (and scaled) here, before any episode
+            targets, self.skipped_meshes = scan_mesh_folder(config.mesh_folder, strict=config.mesh_folder_strict)
+            return targets
         if config.object_ids:
             for target_id in config.object_ids:
                 target_from_id(target_id)  # fail now, with the id in the message

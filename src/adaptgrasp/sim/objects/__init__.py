@@ -23,7 +23,7 @@ from adaptgrasp.sim.objects.families import (
     sample_target_ids,
     target_from_id,
 )
-from adaptgrasp.sim.objects.meshes import load_mesh_folder, target_from_mesh_file
+from adaptgrasp.sim.objects.meshes import load_mesh_folder, scan_mesh_folder, target_from_mesh_file
 from adaptgrasp.sim.objects.sets import (
     FORMAT_VERSION,
     generate_target_set,
@@ -42,6 +42,7 @@ __all__ = [
     "load_target_set",
     "make_target",
     "sample_target_ids",
+    "scan_mesh_folder",
     "target_from_id",
     "target_from_mesh_file",
 ]

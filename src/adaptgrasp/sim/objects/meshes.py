@@ -146,22 +146,39 @@ def target_from_mesh_file(path: str | os.PathLike, limits: SizeLimits = SizeLimi
     return assemble(f"mesh/{path.stem}", "mesh", -1, params, oriented * scale, hull_faces, mass, str(path))
 
 
-def load_mesh_folder(folder: str | os.PathLike, limits: SizeLimits = SizeLimits()) -> list[Target]:
-    """Targets from every .obj/.stl file (any case) directly in `folder`, sorted by file name."""
+def scan_mesh_folder(folder: str | os.PathLike, limits: SizeLimits = SizeLimits(),
+                     strict: bool = False) -> tuple[list[Target], list[dict]]:
+    """Targets from every .obj/.stl file (any case) directly in `folder`, sorted by file name, and the files it could
+    not use, one {"file", "reason"} each (unreadable, empty, NaN or infinite coordinates, degenerate, or a target id
+    another file already gives): a folder of meshes is a dataset, and one broken file does not void it. strict:
+    refuse the folder at its first unusable file instead. Refused either way when the folder is missing, holds no
+    mesh file, or no usable one."""
     folder = Path(folder)
     if not folder.is_dir():
         raise ValueError(f"mesh folder {folder} does not exist or is not a folder")
     files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in _MESH_SUFFIXES)
     if not files:
         raise ValueError(f"mesh folder {folder} holds no .obj or .stl files")
-    by_id: dict[str, Path] = {}
+    targets, skipped, by_id = [], [], {}
     for file in files:
         target_id = f"mesh/{file.stem}"
-        if target_id in by_id:
-            raise ValueError(
-                f"mesh folder {folder}: {by_id[target_id].name} and {file.name} both give target id {target_id}"
-            )
-        by_id[target_id] = file
-    return [target_from_mesh_file(file, limits) for file in files]
+        try:
+            if target_id in by_id:
+                raise ValueError(f"mesh folder {folder}: {by_id[target_id].name} and {file.name} both give target "
+                                 f"id {target_id}")
+            targets.append(target_from_mesh_file(file, limits))
+            by_id[target_id] = file
+        except ValueError as error:
+            if strict:
+                raise
+            skipped.append({"file": file.name, "reason": str(error).removeprefix(f"cannot use mesh file {file}: ")})
+    if not targets:
+        reasons = "; ".join(f"{s['file']}: {s['reason']}" for s in skipped[:3])
+        raise ValueError(f"mesh folder {folder} holds no usable mesh ({len(skipped)} skipped: {reasons})")
+    return targets, skipped
 
 
+def load_mesh_folder(folder: str | os.PathLike, limits: SizeLimits = SizeLimits()) -> list[Target]:
+    """Targets from every .obj/.stl file directly in `folder`, sorted by file name; any unusable file is refused
+    (`scan_mesh_folder` skips them instead)."""
+    return scan_mesh_folder(folder, limits, strict=True)[0]
