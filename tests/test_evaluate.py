@@ -179,6 +179,46 @@ def test_a_mesh_folder_with_broken_files_evaluates_the_good_ones_and_reports_the
     assert "nan.obj" in capsys.readouterr().err and not (tmp_path / "strict").exists()
 
 
+def test_shape_table_bins_success_by_height_width_and_family_beside_the_paired_oracle():
+    from adaptgrasp.evaluation.evaluate import shape_table
+
+    def rec(seed, success, height, width, family="box"):
+        return {"cell": 0, "seed": seed, "success": success, "object_extents": [0.06, width, height],
+                "object_family": family}
+
+    records = [rec(0, False, 0.01, 0.03), rec(1, False, 0.015, 0.03), rec(2, True, 0.025, 0.05),
+               rec(3, True, 0.05, 0.05, "mesh")]
+    oracle = [{**r, "success": True} for r in records]
+    table = shape_table(records, oracle)
+    flat, middle, tall = table["height"]
+    assert (flat["bin"], flat["episodes"], flat["success"], flat["oracle_success"], flat["gap"]) == \
+        ("< 2 cm", 2, 0.0, 1.0, 1.0)
+    assert (middle["bin"], middle["episodes"], tall["bin"], tall["gap"]) == ("2-3 cm", 1, ">= 3 cm", 0.0)
+    assert [(r["bin"], r["episodes"]) for r in table["width"]] == [("2-4 cm", 2), (">= 4 cm", 2)]
+    assert [(r["bin"], r["success"]) for r in table["family"]] == [("box", 0.3333), ("mesh", 1.0)]
+    assert table["all"][0]["gap"] == 0.5 and table["all"][0]["gap_ci95"][0] <= 0.5 <= table["all"][0]["gap_ci95"][1]
+    assert "oracle_success" not in shape_table(records)["all"][0]  # without the oracle: the policy alone
+    with pytest.raises(ValueError, match="not of the same episodes"):
+        shape_table(records, oracle[1:])
+
+
+def test_eval_with_the_oracle_runs_it_on_the_same_episodes(tmp_path, tiny_state_run):
+    run = tiny_state_run(tmp_path / "run", 200)
+    summary = evaluate_run(run, tmp_path / "eval", EvalSpec(episodes=3, oracle=True), progress=False)
+    mine, oracle = (read_records(tmp_path / "eval" / name) for name in ("episodes.jsonl", "oracle.jsonl"))
+    assert [(r["seed"], r["object_id"], r["physics"]) for r in mine] == \
+        [(r["seed"], r["object_id"], r["physics"]) for r in oracle]
+    assert summary["oracle_success_rate"] == np.mean([r["success"] for r in oracle])
+    assert summary["by_shape"]["all"][0]["oracle_success"] == round(summary["oracle_success_rate"], 4)
+    from adaptgrasp.evaluation.robustness import robustness
+
+    (section,) = robustness([tmp_path / "eval"], tmp_path / "report")["sections"]
+    assert section["by_shape"]["state (n_envs=2, gradient_steps=1, batch_size=32, buffer_size=1000, "
+                               "learning_starts=100, demo_episodes=0, net_arch=[16, 16], "
+                               "task.randomize_physics=False)"]["all"][0]["episodes"] == 3
+    assert "Success by target shape" in (tmp_path / "report" / "robustness.md").read_text()
+
+
 def test_evaluation_runs_the_policy_on_its_runs_task_with_the_shift_on_top(tmp_path, tiny_state_run, monkeypatch):
     from adaptgrasp.learning import variants
 

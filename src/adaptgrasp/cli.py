@@ -456,6 +456,13 @@ def _eval(cmd: Eval) -> int:
               f"over {cell['episodes']} episodes; outcomes {cell['outcome_rates']}")
     if "note" in summary:
         print(summary["note"])
+    if "oracle_success_rate" in summary:
+        print(f"the e-aware scripted oracle on the same episodes: success {summary['oracle_success_rate']:.3f}")
+        for key in ("height", "width", "family"):
+            for row in summary["by_shape"][key]:
+                print(f"  {key} {row['bin']:<12} {row['episodes']:>5} episodes: policy {row['success']:.3f} "
+                      f"[{row['ci95'][0]:.3f}, {row['ci95'][1]:.3f}], oracle {row['oracle_success']:.3f}, gap "
+                      f"{row['gap']:+.3f} [{row['gap_ci95'][0]:+.3f}, {row['gap_ci95'][1]:+.3f}]")
     if summary["skipped_meshes"]:
         print(f"skipped {len(summary['skipped_meshes'])} mesh file(s) it could not use (listed in summary.json):")
         for skipped in summary["skipped_meshes"]:

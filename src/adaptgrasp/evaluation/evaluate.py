@@ -127,6 +127,9 @@ class EvalSpec:
     strict: bool = False
     """With a mesh folder as objects: refuse it at its first unusable file (default: skip such files, listing each
     with its reason in summary.json)."""
+    oracle: bool = False
+    """Also run the e-aware scripted oracle on the same episodes (oracle.jsonl): success by target shape, the
+    policy beside the oracle, with the paired gap (summary.json's by_shape)."""
 
     def __post_init__(self):
         from adaptgrasp.checks import require_ints
@@ -229,17 +232,17 @@ def _tail_motion(observations: list) -> float:
     return float(max(np.abs(vector(o) - last).max() for o in observations))
 
 
-def run_episodes(policy, env, spec: EvalSpec, progress: bool = False) -> list[dict]:
-    """Every cell's episodes with the deterministic policy (through `sim.episodes.run_episode`); one record per
-    episode."""
+def run_episodes(policy, env, spec: EvalSpec, progress: bool = False, desc: str = "eval") -> list[dict]:
+    """Every cell's episodes (through `sim.episodes.run_episode`) with `policy`: a trained model (its deterministic
+    action) or an episode-runner policy (e.g. the scripted oracle); one record per episode."""
     from tqdm import tqdm
 
     from adaptgrasp.sim.episodes import ModelPolicy, run_episode
 
     cells = spec.cells()
     records = []
-    agent = ModelPolicy(policy)
-    bar = tqdm(total=len(cells) * spec.episodes, disable=not progress, desc="eval", unit="ep")
+    agent = policy if hasattr(policy, "act") else ModelPolicy(policy)
+    bar = tqdm(total=len(cells) * spec.episodes, disable=not progress, desc=desc, unit="ep")
     for c, forced in enumerate(cells):
         for i in range(spec.episodes):
             seen = deque(maxlen=STALLED_STEPS + 1)  # only the tail is judged
@@ -262,6 +265,44 @@ def run_episodes(policy, env, spec: EvalSpec, progress: bool = False) -> list[di
             bar.update()
     bar.close()
     return records
+
+
+SHAPE_BINS = {"height": (0.0, 0.02, 0.03, math.inf), "width": (0.0, 0.02, 0.04, math.inf)}
+"""Target height (extents[2]) and grasp width (extents[1], the narrower horizontal extent) bins of by_shape, m."""
+
+
+def _bin_name(edges: tuple[float, float]) -> str:
+    low, high = (f"{100 * v:g}" if math.isfinite(v) else "" for v in edges)
+    return f"< {high} cm" if low == "0" else f">= {low} cm" if not high else f"{low}-{high} cm"
+
+
+def shape_table(records: list[dict], oracle: list[dict] | None = None) -> dict:
+    """Success by target height, grasp width and family (or source), with bootstrap 95 % intervals; with the
+    oracle's records of the same episodes (same cell and seed), its success beside and the paired gap."""
+    paired = {(r["cell"], r["seed"]): r for r in oracle or []}
+
+    def row(name: str, rows: list[dict]) -> dict:
+        success = [float(r["success"]) for r in rows]
+        entry = {"bin": name, "episodes": len(rows), "success": round(float(np.mean(success)), 4),
+                 "ci95": [round(v, 4) for v in bootstrap_ci(success)]}
+        if oracle is not None:
+            theirs = [float(paired[(r["cell"], r["seed"])]["success"]) for r in rows]
+            gap = [t - s for s, t in zip(success, theirs)]
+            entry.update(oracle_success=round(float(np.mean(theirs)), 4),
+                         oracle_ci95=[round(v, 4) for v in bootstrap_ci(theirs)],
+                         gap=round(float(np.mean(gap)), 4), gap_ci95=[round(v, 4) for v in bootstrap_ci(gap)])
+        return entry
+
+    if oracle is not None and set(paired) != {(r["cell"], r["seed"]) for r in records}:
+        raise ValueError("shape_table: the oracle's records are not of the same episodes")
+    table: dict = {"all": [row("all", records)]}
+    for key, edges in SHAPE_BINS.items():
+        axis = 2 if key == "height" else 1
+        table[key] = [row(_bin_name((lo, hi)), rows) for lo, hi in zip(edges, edges[1:])
+                      if (rows := [r for r in records if lo <= r["object_extents"][axis] < hi])]
+    families = sorted({r["object_family"] for r in records})
+    table["family"] = [row(f, [r for r in records if r["object_family"] == f]) for f in families]
+    return table
 
 
 def summarize(records: list[dict], spec: EvalSpec) -> dict:
@@ -323,13 +364,23 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
     skipped = env.unwrapped.skipped_meshes
     try:
         records = run_episodes(policy, env, spec, progress)
+        oracle = None
+        if spec.oracle:  # the same episodes, the same runner: the e-aware scripted oracle
+            from adaptgrasp.sim.scripted import Oracle, ScriptedController
+
+            oracle = run_episodes(Oracle(ScriptedController("adaptive")), env, spec, progress, desc="oracle")
     finally:
         env.close()
     summary = {"run": str(run), "variant": config.variant, "label": config.label, "seed": config.seed,
                "policy_step": int(policy.num_timesteps), "pinned_step": step, "train_config": config.to_dict(),
-               **summarize(records, spec), "skipped_meshes": skipped}
+               **summarize(records, spec), "skipped_meshes": skipped,
+               "by_shape": shape_table(records, oracle)}
+    if oracle is not None:
+        summary["oracle_success_rate"] = float(np.mean([r["success"] for r in oracle]))
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "episodes.jsonl", "".join(json.dumps(r) + "\n" for r in records))
+    if oracle is not None:
+        write_atomic(out / "oracle.jsonl", "".join(json.dumps(r) + "\n" for r in oracle))
     write_json(out / "summary.json", summary)
     return summary
 

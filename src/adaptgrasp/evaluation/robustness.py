@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from adaptgrasp.evaluation.evaluate import EvalSpec, read_records
+from adaptgrasp.evaluation.evaluate import EvalSpec, read_records, shape_table
 from adaptgrasp.files import write_atomic, write_json
 from adaptgrasp.learning.config import TrainConfig, label_rank
 from adaptgrasp.metrics import bootstrap_ci
@@ -38,7 +38,9 @@ def load_eval(folder) -> dict:
     if not summary_path.exists() or not records_path.exists():
         raise ValueError(f"{folder} is not an `adaptgrasp eval` folder (needs summary.json and episodes.jsonl)")
     summary = json.loads(summary_path.read_text())
+    oracle_path = folder / "oracle.jsonl"
     return {"folder": folder, "summary": summary, "records": read_records(records_path),
+            "oracle": read_records(oracle_path) if oracle_path.exists() else None,
             "variant": _label(summary) + _at_step(summary), "seed": summary["seed"],
             "spec_key": _spec_key(summary["spec"])}
 
@@ -253,6 +255,8 @@ def robustness(eval_dirs, out_dir) -> dict:
         for i, a in enumerate(names):
             for b in names[i + 1:]:
                 section["paired"].append({"a": a, "b": b, **paired_difference(groups[a], groups[b])})
+        section["by_shape"] = {variant: _pooled_shape_table(members) for variant, members in groups.items()
+                               if all(m["oracle"] is not None for m in members)}
         figure = _sweep_figure(section["shift"], cells, groups, out, index) if len(cells) > 1 else None
         section["figure"] = figure
         figures += [figure] if figure else []
@@ -271,6 +275,16 @@ def robustness(eval_dirs, out_dir) -> dict:
     for stale in earlier - {failure_png, *figures}:  # an earlier call's figures this page no longer shows
         (out / stale).unlink(missing_ok=True)
     return result
+
+
+def _pooled_shape_table(members: list[dict]) -> dict:
+    """evaluate.shape_table over every seed's episodes of one arm, each paired with the oracle on its own episodes."""
+    def tagged(k: int, records: list[dict]) -> list[dict]:
+        return [{**r, "cell": f"{k}:{r['cell']}"} for r in records]
+
+    records = [r for k, m in enumerate(members) for r in tagged(k, m["records"])]
+    oracle = [r for k, m in enumerate(members) for r in tagged(k, m["oracle"])]
+    return shape_table(records, oracle)
 
 
 def _figures_of(result_path: Path) -> set[str]:
@@ -302,6 +316,16 @@ def _markdown(sections: list[dict], failure: dict) -> str:
             verdict = ("A better" if low > 0 else "B better" if high < 0 else "no measured difference")
             lines.append(f"\nPaired: {p['a']} - {p['b']} = {p['difference']:+.3f} [{low:+.3f}, {high:+.3f}] over "
                          f"{p['pairs']} matched episodes ({verdict})")
+        for variant, table in s.get("by_shape", {}).items():
+            lines += ["", f"**Success by target shape, {variant} beside the e-aware scripted oracle on the same "
+                          "episodes** (all seeds)", "", "| target | episodes | policy | oracle | gap (oracle - policy) |",
+                      "|---|---|---|---|---|"]
+            for key in ("all", "height", "width", "family"):
+                for r in table[key]:
+                    lines.append(f"| {key if key == 'all' else key + ' ' + r['bin']} | {r['episodes']} | "
+                                 f"{r['success']:.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}] | "
+                                 f"{r['oracle_success']:.3f} | {r['gap']:+.3f} [{r['gap_ci95'][0]:+.3f}, "
+                                 f"{r['gap_ci95'][1]:+.3f}] |")
         lines.append("")
     lines += ["## Failure modes (outcome rates per physics bin, all evaluations pooled)", ""]
     for variant, params in sorted(failure.items(), key=lambda g: label_rank(g[0])):
