@@ -562,7 +562,8 @@ def test_sac_learns_the_easy_state_task(tmp_path):
     evaluation seeds (it learns to reach and close; lifting to success takes longer). Plain SAC on the shaping
     terms alone: no oracle episodes, a constant learning rate of 1e-3, one entropy target, and no grasp-precision
     term or penalties, whose charges (a random policy's bumps cost it 15 per episode) would make the bar lower
-    than chance. Measured at 6k steps: returns of 34.2 on seed 0 against a random policy's 5.3 (an idle one: 4.5).
+    than chance. Measured at 6k steps: returns of 34.2 / 34.9 / 70.5 on seeds 0 / 1 / 2 against a bar of 16.0
+    (a random policy's 5.3; an idle one's 4.5).
     The recommended configuration's schedules and penalties are tuned for 300k steps of the randomized task."""
     from adaptgrasp.learning.train import evaluate
     from adaptgrasp.learning.variants import make_variant_env
