@@ -523,12 +523,16 @@ def _report(cmd: Report) -> int:
 
 
 def _reproduce(cmd: Reproduce) -> int:
+    import time
+
     from adaptgrasp.reproduce import reproduce
 
+    started = time.perf_counter()
     result = reproduce(cmd.preset, cmd.out, variants=cmd.variants or None, seeds=cmd.seeds or None,
                        parallel=cmd.parallel)
     print(result["summary_md"])
-    print(f"report in {result['report']}")
+    minutes = (time.perf_counter() - started) / 60
+    print(f"report in {result['report']} (this call: {minutes:.1f} min; a rerun skips what is done)")
     return 0
 
 
