@@ -226,3 +226,54 @@ def test_unknown_names_are_rejected():
         phys.NOMINAL.replace(gravity=0.0)
     with pytest.raises(ValueError, match="physics.mass_scale must be > 0"):
         phys.check_params(phys.NOMINAL.replace(mass_scale=0.0))
+
+
+def _held_still(gravity_z: float, seed: int, **config):
+    """The oracle's grasp, lifted 3 cm, then held still (closed, no motion) for 12 steps: the last 5 readings."""
+    from adaptgrasp.sim.scripted import ScriptedController
+    from adaptgrasp.sim.task import GraspLiftEnv
+
+    env = GraspLiftEnv(snapshot=False, randomize_physics=False, force_sensing=True, start_yaw=1.0, **config)
+    env.reset(seed=seed, options={"physics": {"gravity_z": gravity_z}})
+    controller = ScriptedController("fixed")
+    controller.reset(env)
+    for _ in range(env.config.horizon):
+        *_, info = env.step(controller.act(env))
+        if info["is_grasped"] and info["lift_height"] > 0.03:
+            break
+    readings = [env.step(np.array([0.0, 0.0, 0.0, 1.0]))[0]["force"] for _ in range(12)]
+    assert env.step(np.array([0.0, 0.0, 0.0, 1.0]))[-1]["is_grasped"]
+    mass, grip = env.target.nominal_mass * env.params.mass_scale, env.gripper.grip_force
+    env.close()
+    return np.array(readings[-5:]), mass, grip
+
+
+@pytest.mark.parametrize("gravity_z", [-9.81, -3.71, -1.62, -0.1])
+def test_a_held_resting_target_weighs_m_g_on_the_wrist_and_the_pads_squeeze_at_the_force_limit(gravity_z):
+    """The wrist force-torque reading (the gripper's contact wrench, gravity-compensated like a tared sensor) of a
+    target held still reads its weight m |g| straight down, in every gravity from Earth to near microgravity, within
+    1 % (plus 1 mN); a symmetric pinch puts no torque on the wrist; each jaw reports the gripper's force limit, at
+    which its position servo saturates while it squeezes (its set-point lies past the pads)."""
+    readings, mass, grip = _held_still(gravity_z, seed=0)
+    force, torque, pads = readings[:, :3].mean(0), readings[:, 3:6].mean(0), readings[:, 6:].mean(0)
+    weight = mass * abs(gravity_z)
+    assert force[2] == pytest.approx(-weight, rel=0.01, abs=1e-3)
+    assert np.abs(force[:2]).max() < 0.01 * weight + 1e-3 and np.abs(torque).max() < 1e-3
+    assert pads == pytest.approx([grip, grip], rel=0.002)
+
+
+def test_force_noise_is_gaussian_with_the_configured_std_and_off_by_default():
+    clean, _, _ = _held_still(-9.81, seed=1)
+    noisy, _, _ = _held_still(-9.81, seed=1, force_noise=0.5)
+    spread = (noisy - clean)[:, [0, 1, 2, 6, 7]]
+    assert 0.2 < spread.std() < 1.0 and np.abs((noisy - clean)[:, 3:6]).max() < 0.5 * 0.05 * 5
+    from adaptgrasp.sim.config import TaskConfig
+    from adaptgrasp.sim.task import GraspLiftEnv
+
+    assert "force" not in GraspLiftEnv(snapshot=False).observation_space.spaces  # the paper's task: no force entry
+    sensing = GraspLiftEnv(snapshot=False, force_sensing=True)
+    obs, _ = sensing.reset(seed=2)  # open, in the air, touching nothing
+    assert sensing.observation_space.contains(obs) and np.abs(obs["force"]).max() < 1e-6
+    sensing.close()
+    with pytest.raises(ValueError, match=r"force_noise must lie in \[0, 10\] N"):
+        TaskConfig(force_noise=-1.0)

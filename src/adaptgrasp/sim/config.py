@@ -96,6 +96,11 @@ class TaskConfig:
     """With proprioception, also the arm's tracking error, set-point minus TCP (3, m): ~0 in free motion, up to
     SETPOINT_LEAD when the gripper pushes against the table or the object (what joint effort tells a real arm);
     without it a gripper blocked by the table looks like a free one."""
+    force_sensing: bool = False
+    """Add what a gripper's own sensors report to the observation (`force`, 8): the wrist force-torque reading and
+    each jaw's force (see the task card); off in the paper's task."""
+    force_noise: float = 0.0
+    """Std (N) of Gaussian noise on each force reading; torques get force_noise x FORCE_NOISE_ARM (m)."""
     snapshot: bool = True
     """Render the one-shot snapshot at reset."""
     sleep: bool = True
@@ -150,6 +155,9 @@ class TaskConfig:
         if not isinstance(self.reward_weights, Mapping):
             raise ValueError(f"reward_weights must be a mapping of term names to weights, got {self.reward_weights!r}")
         object.__setattr__(self, "reward_weights", rewards.check_weights(self.reward_weights))
+        if not (isinstance(self.force_noise, (int, float)) and math.isfinite(self.force_noise)
+                and 0 <= self.force_noise <= 10):
+            raise ValueError(f"force_noise must lie in [0, 10] N, got {self.force_noise!r}")
         if not (isinstance(self.fill_discount, (int, float)) and 0 < self.fill_discount <= 1):
             raise ValueError(f"fill_discount must lie in (0, 1], got {self.fill_discount!r}")
 

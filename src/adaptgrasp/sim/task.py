@@ -30,7 +30,11 @@ Observation (Dict)
     p (3): object position minus TCP position (world frame, m); e (8): normalized physics context in
     `physics.PARAM_NAMES` order, constant in an episode; proprio (5): finger gap (m), TCP height (m) and the
     set-point minus the TCP position (m) (2 entries with `setpoint_error=False`, none with `proprioception=False`,
-    the paper's example). The one-shot
+    the paper's example); force (8, only with `force_sensing=True`): the wrist force-torque reading, the wrench the
+    gripper's contacts exert on it (force in N, torque in N m about the TCP, both in the gripper's frame: x along the
+    fingers' width, y along the closing axis, z up; the gripper's own weight is compensated, like a tared sensor),
+    then each jaw's force as its motor reports it (N, left and right: the finger servo's force, at most the gripper's
+    force limit); `force_noise` adds Gaussian noise. The one-shot
     snapshot (RGB, depth, target mask, camera intrinsics and pose) is rendered once at reset and returned as
     `info["snapshot"]` of reset, never again.
 
@@ -92,6 +96,8 @@ TABLE_LIMIT = 0.38
 """The object is knocked off once its centre leaves |x|, |y| <= this (m) or drops below the table top."""
 WORKSPACE_TOP = 0.6
 """... or rises above this height (m) without being held (e.g. flung away at zero gravity)."""
+FORCE_NOISE_ARM = 0.05
+"""Lever (m) turning the force noise of `TaskConfig.force_noise` into the torque readings' (N m)."""
 LIFT_STARTED = 0.005
 """A grasp counts as lifted once the object or the TCP has risen this far (m) since the grasp closed."""
 FAILURES = ("slip", "insufficient_lift", "missed", "knocked_off", "no_grasp", "sim_unstable")
@@ -120,6 +126,8 @@ class GraspLiftEnv(gym.Env):
         }
         if config.proprioception:
             obs["proprio"] = spaces.Box(-np.inf, np.inf, (5 if config.setpoint_error else 2,), dtype=np.float32)
+        if config.force_sensing:
+            obs["force"] = spaces.Box(-np.inf, np.inf, (8,), dtype=np.float32)
         self.observation_space = spaces.Dict(obs)
 
         self._base_seed: int | None = None
@@ -216,6 +224,7 @@ class GraspLiftEnv(gym.Env):
         distractor_places = self._place_distractors(rng, placement, cfg.clutter)
         camera = self._jittered_camera(rng)
         noise_rng = np.random.default_rng(rng.integers(2**63))
+        self._force_rng = np.random.default_rng(rng.integers(2**63))  # drawn last: no other draw moves
 
         if "physics" in options:
             forced = options["physics"]
@@ -452,7 +461,37 @@ class GraspLiftEnv(gym.Env):
             if self.config.setpoint_error:
                 proprio += (self._setpoint[:3] - self.data.qpos[self._arm_slice][:3]).tolist()
             obs["proprio"] = np.array(proprio, dtype=np.float32)
+        if self.config.force_sensing:
+            obs["force"] = self._force_reading()
         return obs
+
+    def _force_reading(self) -> np.ndarray:
+        """The wrist wrench of the gripper's contacts (gripper frame) and each jaw's force, with noise."""
+        model, data, h = self.model, self.data, self.handles
+        gripper_geoms = set(h.gripper_geoms)
+        tcp = data.qpos[self._arm_slice][:3]
+        force, torque = np.zeros(3), np.zeros(3)
+        wrench = np.zeros(6)
+        for i in range(data.ncon):
+            contact = data.contact[i]
+            ours = [g for g in (contact.geom1, contact.geom2) if g in gripper_geoms]
+            if len(ours) != 1:  # (inactive contacts, e.g. within a pad's sensing margin, carry no force)
+                continue
+            mujoco.mj_contactForce(model, data, i, wrench)
+            frame = contact.frame.reshape(3, 3)  # rows: the contact normal (geom1 -> geom2) and two tangents
+            on_geom2 = frame.T @ wrench[:3]  # the force geom1 exerts on geom2, world frame
+            on_gripper = on_geom2 if ours[0] == contact.geom2 else -on_geom2
+            force += on_gripper
+            torque += np.cross(contact.pos - tcp, on_gripper)
+        yaw = float(data.qpos[self._arm_slice][3])
+        c, s = math.cos(yaw), math.sin(yaw)
+        to_gripper = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+        squeeze = np.abs(data.actuator_force[h.finger_actuators])  # what each jaw motor reports: >= 0, closing
+        reading = np.concatenate([to_gripper @ force, to_gripper @ torque, squeeze])
+        if self.config.force_noise:
+            scale = np.r_[np.ones(3), np.full(3, FORCE_NOISE_ARM), np.ones(2)] * self.config.force_noise
+            reading = reading + self._force_rng.normal(0.0, scale)
+        return reading.astype(np.float32)
 
     def _info(self, state: dict, terms, reset: bool = False) -> dict:
         info = {
