@@ -277,3 +277,21 @@ def test_force_noise_is_gaussian_with_the_configured_std_and_off_by_default():
     sensing.close()
     with pytest.raises(ValueError, match=r"force_noise must lie in \[0, 10\] N"):
         TaskConfig(force_noise=-1.0)
+
+
+def test_each_contact_pair_gets_the_mean_friction_of_its_two_materials():
+    # MuJoCo's compiler orders explicit pairs its own way: a pad on the target must get the target's and the pad's
+    # friction (not the table's), with distractors too
+    env = GraspLiftEnv(snapshot=False, clutter=2)
+    env.reset(seed=1, options={"physics": {"mu_obj": 0.2, "mu_table": 0.6, "mu_gripper": 1.0}})
+    model, h = env.model, env.handles
+    objects = {h.target_geom, *[model.body_geomadr[b] for b in h.distractor_bodies]}
+    material = {g: 0.2 for g in objects} | {h.table_geom: 0.6} | {g: 1.0 for g in h.gripper_geoms}
+    for i in range(model.npair):
+        a, b = int(model.pair_geom1[i]), int(model.pair_geom2[i])
+        assert model.pair_friction[i, 0] == pytest.approx((material[a] + material[b]) / 2), (
+            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, a),
+            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, b))
+        bouncy = a not in h.gripper_geoms and b not in h.gripper_geoms
+        assert (model.pair_solref[i, 1] != 1.0) == bouncy  # restitution: objects and table only
+    env.close()

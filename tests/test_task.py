@@ -378,12 +378,12 @@ def test_every_reward_term_lies_in_zero_one_for_any_step_outcome():
 
 
 def test_touch_and_closing_descent_penalties_are_charged_per_step(make_env):
-    """The oracle, made to keep descending at full speed while its jaws close (seed 10 also bumps the object with one
+    """The oracle, made to keep descending at full speed while its jaws close (seed 120 also bumps the object with one
     pad before the hold): each penalty term reads what it names, and the reward charges them with their weights."""
     env = make_env(snapshot=False, randomize_physics=False,
                    reward_weights={"touch": -0.5, "closing_descent": -2.0, "lift_speed": 0.0, "grasp_precision": 0.0})
     controller = ScriptedController("fixed")
-    env.reset(seed=10)
+    env.reset(seed=120)
     controller.reset(env)
     rows, held, done = [], False, False
     while not done:

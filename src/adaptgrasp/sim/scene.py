@@ -310,7 +310,11 @@ def build_scene(
 
     object_bodies = np.array([body(o) for o in objects])
     object_dofs = np.array([model.jnt_dofadr[joint(f"{o}_free")] + np.arange(6) for o in objects])
-    pair_geoms = np.array([[geom(a), geom(b)] for a, b in pairs])
+    # The compiler orders contact pairs its own way (not as added): read each pair's geoms back from the model.
+    pairs = [(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(a)),
+              mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(b)))
+             for a, b in zip(model.pair_geom1, model.pair_geom2)]
+    pair_geoms = np.stack([model.pair_geom1, model.pair_geom2], axis=1).astype(int)
     pair_materials = np.array([[material[a], material[b]] for a, b in pairs])
     # Restitution is the objects' and table's: rubber pads and the gripper's body meet everything critically damped.
     bouncy = np.array([a not in gripper_geoms and b not in gripper_geoms for a, b in pairs])
