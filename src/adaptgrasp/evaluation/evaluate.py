@@ -98,8 +98,8 @@ class EvalSpec:
     seed: int = EVAL_SEED
     """Episode seeds are seed, seed + 1, ... (the same in every cell)."""
     objects: str = "train"
-    """'train', 'held_out_seeds' (unseen seeds of the training families), 'held_out_families', or a folder of
-    OBJ/STL meshes."""
+    """'train', 'held_out_seeds' (unseen seeds of the training families), 'held_out_families', a third-party set
+    fetched by `adaptgrasp data third-party` ('ycb'), or a folder of OBJ/STL meshes."""
     grippers: str = "train"
     """'train' or 'held_out' (morphology ids >= 100,000)."""
     physics: tuple[str, ...] = ()
@@ -137,9 +137,14 @@ class EvalSpec:
         require_ints("eval", self, {"episodes": 1, "seed": 0, "resolution": 16, "clutter": 0})
         if self.clutter > 6:
             raise ValueError(f"eval.clutter must lie in [0, 6], got {self.clutter}")
-        if self.objects not in OBJECT_SETS and not Path(self.objects).is_dir():
-            raise ValueError(f"eval.objects must be one of {list(OBJECT_SETS)} or a folder of meshes, "
-                             f"got {self.objects!r}")
+        from adaptgrasp.sim.objects.third_party import SETS as THIRD_PARTY_SETS
+        from adaptgrasp.sim.objects.third_party import folder_of
+
+        if self.objects in THIRD_PARTY_SETS:
+            folder_of(self.objects)  # fetched? (the error names the command that fetches it)
+        elif self.objects not in OBJECT_SETS and not Path(self.objects).is_dir():
+            raise ValueError(f"eval.objects must be one of {list(OBJECT_SETS)}, a third-party set "
+                             f"{sorted(THIRD_PARTY_SETS)} or a folder of meshes, got {self.objects!r}")
         if self.grippers not in GRIPPER_SETS:
             raise ValueError(f"eval.grippers must be one of {list(GRIPPER_SETS)}, got {self.grippers!r}")
         if self.e_mode not in E_MODES:
@@ -182,7 +187,11 @@ class EvalSpec:
         elif self.objects == "held_out_families":
             overrides.update(object_families=HELD_OUT_FAMILIES, object_seeds=(0, 200), object_ids=())
         elif self.objects != "train":
-            overrides.update(mesh_folder=str(self.objects), mesh_folder_strict=self.strict, object_ids=())
+            from adaptgrasp.sim.objects.third_party import SETS as THIRD_PARTY_SETS
+            from adaptgrasp.sim.objects.third_party import folder_of
+
+            folder = folder_of(self.objects) if self.objects in THIRD_PARTY_SETS else self.objects
+            overrides.update(mesh_folder=str(folder), mesh_folder_strict=self.strict, object_ids=())
         if self.grippers == "held_out":
             overrides["gripper_ids"] = tuple(held_out_ids(100))
         _, ranges = parse_physics(self.physics)
