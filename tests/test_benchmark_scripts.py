@@ -325,3 +325,20 @@ def test_seed_summary_reports_each_arms_window_success_sustained_threshold_and_h
     paired = result["paired_held_out"]
     assert (paired["a_arm"], paired["b_arm"]) == ("latent_env", "latent")
     assert paired["success"]["difference"] == 0.5
+
+
+def test_squeeze_window_bound_finds_no_value_where_the_crush_limit_clears_every_floor():
+    sys.path.insert(0, str(SCRIPTS))
+    try:
+        import squeeze_window_bound as bound
+    finally:
+        sys.path.pop(0)
+    rng = np.random.default_rng(0)
+    # crushing forces far above every hold: one squeeze serves all, knowing e is worth nothing
+    clear = bound.probe(rng, 20_000, 1.0, (200.0, 400.0), "mean")
+    assert clear["aware"] == clear["blind"] == 1.0 and clear["value_of_context"] == 0.0
+    # crushing forces inside the holds' spread: value appears, and only with contexts no one can solve
+    overlap = bound.probe(rng, 20_000, 3.0, (1.0, 30.0), "geometric")
+    assert overlap["value_of_context"] > 0.05 and overlap["aware_worst_cell"] < 0.9
+    bad = _script("squeeze_window_bound.py", "--samples", 10, check=False)
+    assert bad.returncode != 0 and "--samples must be >= 1000" in bad.stderr

@@ -21,7 +21,7 @@ def test_the_blind_search_finds_the_setting_known_to_be_best_and_a_blind_aware_c
         monkeypatch):
     # a lift at 0.05 of full speed cannot rise 8 cm within the horizon: the search must pick the full-speed lift;
     # and an "aware" controller that ignores e is, by construction, worth exactly nothing over it
-    family = ControlFamily(knob="lift_speed", grid=(0.05, 1.0), aware=lambda blind_entries=(): _fixed(1.0),
+    family = ControlFamily(knobs=("lift_speed",), grid=((0.05,), (1.0,)), aware=lambda blind_entries=(): _fixed(1.0),
                            blind=_fixed, reactive=lambda: _fixed(1.0))
     monkeypatch.setitem(context_value.FAMILIES, TASK, family)
     result = value_of_context(TASK, episodes=6, search_episodes=4, grid_episodes=1, progress=False)
@@ -39,7 +39,8 @@ def test_the_blind_search_finds_the_setting_known_to_be_best_and_a_blind_aware_c
 
 def test_the_value_is_the_paired_success_difference_on_the_same_episodes(monkeypatch):
     # aware = the full-speed lift, blind forced to the hopeless 0.05: every aware success is the value
-    family = ControlFamily(knob="lift_speed", grid=(0.05,), aware=lambda blind_entries=(): _fixed(1.0), blind=_fixed,
+    family = ControlFamily(knobs=("lift_speed",), grid=((0.05,),), aware=lambda blind_entries=(): _fixed(1.0),
+                           blind=_fixed,
                            reactive=lambda: _fixed(0.05))
     monkeypatch.setitem(context_value.FAMILIES, TASK, family)
     result = value_of_context(TASK, episodes=6, search_episodes=2, grid_episodes=1, progress=False)
@@ -50,7 +51,7 @@ def test_the_value_is_the_paired_success_difference_on_the_same_episodes(monkeyp
 
 
 def test_bad_input_is_refused_before_any_episode():
-    with pytest.raises(ValueError, match=r"task must be one of \['adaptgrasp/GraspLift-v0'\]"):
+    with pytest.raises(ValueError, match=r"task must be one of \['adaptgrasp/GraspLift-v0', 'adaptgrasp/GraspLiftSp"):
         value_of_context("adaptgrasp/Nope-v0")
     with pytest.raises(ValueError, match="episodes must be an integer >= 2"):
         value_of_context(TASK, episodes=1)
@@ -127,3 +128,13 @@ def test_bench_context_command_prints_and_writes_its_json(tmp_path, capsys, monk
     saved = json.loads(out.read_text())
     assert saved == json.loads(capsys.readouterr().out) and saved["command"].startswith("adaptgrasp bench context")
     assert "machine" in saved
+
+
+def test_the_space_family_searches_its_three_knobs_and_values_all_nine_entries():
+    result = value_of_context("adaptgrasp/GraspLiftSpace-v0", episodes=2, search_episodes=1, grid_episodes=1,
+                              progress=False)
+    assert set(result["blind_setting"]) == {"squeeze", "lift_speed", "close_speed"}
+    assert len(result["blind_search"]) == 44
+    assert list(result["per_parameter_value"]) == [*physics.PARAM_NAMES, "crush_strength"]
+    # the grid's middle of gravity is the middle of its log scale
+    assert sorted({c["gravity_z"] for c in result["cells"]}) == pytest.approx([-9.81, -np.sqrt(9.81 * 0.1), -0.1])

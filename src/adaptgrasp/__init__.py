@@ -1,5 +1,6 @@
 """adaptgrasp: environmentally-adaptive robotic grasping (MuJoCo), after "Towards Space-Based Environmentally-Adaptive
-Robotic Grasping". Importing the package registers the Gymnasium task `adaptgrasp/GraspLift-v0`."""
+Robotic Grasping". Importing the package registers the Gymnasium tasks `adaptgrasp/GraspLift-v0` (the paper's) and
+`adaptgrasp/GraspLiftSpace-v0` (Earth to near-microgravity, `sim.space`)."""
 
 import os
 
@@ -15,4 +16,11 @@ if "adaptgrasp/GraspLift-v0" not in gymnasium.registry:
         id="adaptgrasp/GraspLift-v0",
         entry_point="adaptgrasp.sim.task:GraspLiftEnv",
         max_episode_steps=None,  # the task truncates itself at TaskConfig.horizon
+    )
+
+if "adaptgrasp/GraspLiftSpace-v0" not in gymnasium.registry:
+    gymnasium.register(
+        id="adaptgrasp/GraspLiftSpace-v0",
+        entry_point="adaptgrasp.sim.space:make_env",
+        max_episode_steps=None,
     )

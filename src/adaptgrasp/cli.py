@@ -146,7 +146,7 @@ class BenchContext:
     the e-aware oracle against the best e-blind setting and a reactive blind oracle, on the same seeded episodes."""
 
     task: str = "adaptgrasp/GraspLift-v0"
-    """The task's Gymnasium id."""
+    """The task's Gymnasium id: adaptgrasp/GraspLift-v0 or adaptgrasp/GraspLiftSpace-v0."""
     episodes: int = 1000
     """Evaluation episodes (paired across the controllers)."""
     search_episodes: int = 300

@@ -101,6 +101,18 @@ class TaskConfig:
     each jaw's force (see the task card); off in the paper's task."""
     force_noise: float = 0.0
     """Std (N) of Gaussian noise on each force reading; torques get force_noise x FORCE_NOISE_ARM (m)."""
+    squeeze_action: bool = False
+    """The action gains a last entry, the squeeze: [-1, 1] sets each jaw's force limit, log-spaced over
+    squeeze_range (a force-controlled gripper); the gripper's own grip_force is then unused. Off in the paper's
+    task."""
+    squeeze_range: tuple[float, float] = (0.3, 30.0)
+    """Jaw force limits (N) that squeeze -1 and +1 command."""
+    target_mass: float | None = None
+    """Every target's nominal mass (kg), so that mass_scale alone tells its mass; None: each target's own, drawn
+    from its SizeLimits.mass_range."""
+    float_away: float | None = None
+    """A target that a gripper touched, not held, that has moved this far (m) from where it rested ends the episode
+    as `floated_away`; None: off (the paper's task keeps its failure classes)."""
     snapshot: bool = True
     """Render the one-shot snapshot at reset."""
     sleep: bool = True
@@ -158,6 +170,18 @@ class TaskConfig:
         if not (isinstance(self.force_noise, (int, float)) and math.isfinite(self.force_noise)
                 and 0 <= self.force_noise <= 10):
             raise ValueError(f"force_noise must lie in [0, 10] N, got {self.force_noise!r}")
+        if self.physics_ranges.names != self.normalization_ranges.names:
+            raise ValueError(f"physics_ranges and normalization_ranges must define the same entries of e, got "
+                             f"{list(self.physics_ranges.names)} and {list(self.normalization_ranges.names)}")
+        _range("squeeze_range", self.squeeze_range, 0.01, 1000.0)
+        if self.squeeze_range[0] <= 0:
+            raise ValueError(f"squeeze_range must be positive forces (N), got {self.squeeze_range}")
+        if self.target_mass is not None and not (isinstance(self.target_mass, (int, float))
+                                                 and 0.001 <= self.target_mass <= 10):
+            raise ValueError(f"target_mass must be None or lie in [0.001, 10] kg, got {self.target_mass!r}")
+        if self.float_away is not None and not (isinstance(self.float_away, (int, float))
+                                                and 0.005 <= self.float_away <= 0.5):
+            raise ValueError(f"float_away must be None or lie in [0.005, 0.5] m, got {self.float_away!r}")
         if not (isinstance(self.fill_discount, (int, float)) and 0 < self.fill_discount <= 1):
             raise ValueError(f"fill_discount must lie in (0, 1], got {self.fill_discount!r}")
 

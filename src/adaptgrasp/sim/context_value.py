@@ -22,7 +22,15 @@ import numpy as np
 from adaptgrasp.metrics import bootstrap_ci
 from adaptgrasp.sim import physics as phys
 from adaptgrasp.sim.episodes import run_episode
-from adaptgrasp.sim.scripted import Oracle, ScriptedController, ScriptedSettings
+from adaptgrasp.sim.scripted import (
+    SPACE_GRID,
+    SPACE_KNOBS,
+    Oracle,
+    ScriptedController,
+    ScriptedSettings,
+    SpaceController,
+)
+from adaptgrasp.sim.space import TASK_ID as SPACE_TASK_ID
 
 CONTEXT_SEED = 7_000_000
 """Evaluation episodes use seeds CONTEXT_SEED + i, search episodes CONTEXT_SEED + 500,000 + i: disjoint from
@@ -35,22 +43,29 @@ GRID_PARAMETERS = ("gravity_z", "mu_obj", "mass_scale")
 class ControlFamily:
     """A task's scripted controllers: the e-aware one, the blind one at a knob setting, and the reactive one."""
 
-    knob: str
-    """The e-dependent knob a blind controller must fix (named in the output)."""
-    grid: tuple[float, ...]
-    """The knob settings the blind search tries."""
+    knobs: tuple[str, ...]
+    """The e-dependent knobs a blind controller must fix (named in the output)."""
+    grid: tuple[tuple[float, ...], ...]
+    """The knob settings the blind search tries, one value per knob each."""
     aware: Callable[[tuple[str, ...]], ScriptedController]
     """The aware controller, told e except for the given entries (read as 0)."""
-    blind: Callable[[float], ScriptedController]
+    blind: Callable[..., ScriptedController]
+    """The blind controller at one setting (its values as arguments, in knobs order)."""
     reactive: Callable[[], ScriptedController]
 
 
 FAMILIES: dict[str, ControlFamily] = {
     "adaptgrasp/GraspLift-v0": ControlFamily(
-        knob="lift_speed", grid=(0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0),
+        knobs=("lift_speed",), grid=tuple((v,) for v in (0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)),
         aware=lambda blind_entries=(): ScriptedController("adaptive", blind_entries=blind_entries),
         blind=lambda value: ScriptedController("fixed", ScriptedSettings(lift_speed=value)),
         reactive=lambda: ScriptedController("reactive")),
+    SPACE_TASK_ID: ControlFamily(
+        knobs=SPACE_KNOBS, grid=SPACE_GRID,
+        aware=lambda blind_entries=(): SpaceController("adaptive", blind_entries=blind_entries),
+        blind=lambda squeeze, lift, close: SpaceController(
+            "fixed", ScriptedSettings(squeeze=squeeze, lift_speed=lift, close_speed=close)),
+        reactive=lambda: SpaceController("reactive")),
 }
 """The control family of each task id."""
 
@@ -92,21 +107,21 @@ def value_of_context(task_id: str = "adaptgrasp/GraspLift-v0", episodes: int = 1
     base = env.unwrapped
     evaluation = range(seed, seed + episodes)
     search = range(seed + SEARCH_OFFSET, seed + SEARCH_OFFSET + search_episodes)
-    steps = len(family.grid) + 2 + len(phys.PARAM_NAMES) + 1
+    steps = len(family.grid) + 2 + len(base.context_names) + 1
     bar = tqdm(total=steps, disable=not progress, desc=f"value of context [{task_id}]", unit="arm")
     try:
         searched = {}
-        for value in family.grid:
-            searched[value] = float(_successes(env, family.blind(value), search).mean())
+        for setting in family.grid:
+            searched[setting] = float(_successes(env, family.blind(*setting), search).mean())
             bar.update()
-        best = max(family.grid, key=lambda v: (searched[v], v))  # ties: the faster setting
+        best = max(family.grid, key=lambda v: (searched[v], v))  # ties: the larger (faster) setting
         aware = _successes(env, family.aware(()), evaluation)
-        blind = _successes(env, family.blind(best), evaluation)
+        blind = _successes(env, family.blind(*best), evaluation)
         bar.update()
         reactive = _successes(env, family.reactive(), evaluation)
         bar.update()
         per_parameter = {}
-        for name in phys.PARAM_NAMES:
+        for name in base.context_names:
             told_all_but = _successes(env, family.aware((name,)), evaluation)
             difference = aware - told_all_but
             low, high = bootstrap_ci(difference)
@@ -119,7 +134,7 @@ def value_of_context(task_id: str = "adaptgrasp/GraspLift-v0", episodes: int = 1
         for values in itertools.product(*(_grid_values(ranges, n) for n in GRID_PARAMETERS)):
             forced = {"physics": dict(zip(GRID_PARAMETERS, values))}
             a, b, r = (_successes(env, c, grid_seeds, forced).mean() for c in
-                       (family.aware(()), family.blind(best), family.reactive()))
+                       (family.aware(()), family.blind(*best), family.reactive()))
             cells.append({**forced["physics"], "aware": round(float(a), 4), "blind": round(float(b), 4),
                           "reactive": round(float(r), 4)})
         bar.update()
@@ -134,7 +149,8 @@ def value_of_context(task_id: str = "adaptgrasp/GraspLift-v0", episodes: int = 1
         "seed": seed,
         "value_of_context": round(float(value.mean()), 4), "value_of_context_ci": [round(low, 4), round(high, 4)],
         "aware_success": round(float(aware.mean()), 4), "blind_success": round(float(blind.mean()), 4),
-        "blind_setting": {family.knob: best}, "blind_search": {str(k): round(v, 4) for k, v in searched.items()},
+        "blind_setting": dict(zip(family.knobs, best)),
+        "blind_search": {",".join(map(str, k)): round(v, 4) for k, v in searched.items()},
         "reactive_success": round(float(reactive.mean()), 4),
         "reactive_recovers": round(float(recovered.mean() / value.mean()), 4) if value.mean() > 0 else None,
         "aware": _rate(aware), "blind": _rate(blind), "reactive": _rate(reactive),

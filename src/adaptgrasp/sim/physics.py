@@ -1,7 +1,8 @@
 """Episode-wise physics randomization: sample, validate, normalize (e) and apply to a MuJoCo model.
 
 Everything here is a pure function of its inputs. `apply` always writes from stored nominal values, so nothing
-compounds over resets. The order of PARAM_NAMES is the order of the 8 entries of e (SPEC section 3).
+compounds over resets. The order of PARAM_NAMES is the order of the 8 entries of e (SPEC section 3); a task whose
+mechanisms need more properties adds entries of EXTRA_NAMES to its ranges, after those 8 (`PhysicsRanges.names`).
 """
 
 from __future__ import annotations
@@ -24,6 +25,14 @@ PARAM_NAMES: tuple[str, ...] = (
     "damping_lin",
     "damping_ang",
 )
+
+EXTRA_NAMES: tuple[str, ...] = ("crush_strength",)
+"""Context entries beyond the paper's 8, each used by a task that names it in its ranges (the space family)."""
+ALL_NAMES = PARAM_NAMES + EXTRA_NAMES
+CRUSH_DENSITY_EXPONENT = 1.0
+"""A target's crushing force grows with its density (mass_scale, the geometry being fixed) to this power. (1.5,
+open-cell foams' law, was tried: with strengths that keep light targets solvable, heavy ones never break, and the
+best blind squeeze came within 0.03 of the aware oracle on 100 episodes.)"""
 
 # MuJoCo rejects friction below mjMINMU; an evaluation asking for 0 gets this instead.
 MIN_FRICTION = 1e-5
@@ -51,24 +60,35 @@ class PhysicsParams:
     """Object linear damping rate in 1/s: free-flight velocity decays as exp(-d t)."""
     damping_ang: float = 0.2
     """Object angular damping rate in 1/s."""
+    crush_strength: float = math.inf
+    """Crushing force (N) of the target at its nominal density: a finger pressing harder than `crushing_force`
+    breaks it. inf: unbreakable (GraspLift-v0)."""
 
-    def as_array(self) -> np.ndarray:
-        return np.array([getattr(self, n) for n in PARAM_NAMES], dtype=np.float64)
+    def as_array(self, names: tuple[str, ...] = PARAM_NAMES) -> np.ndarray:
+        return np.array([getattr(self, n) for n in names], dtype=np.float64)
 
     def to_dict(self) -> dict[str, float]:
-        return {n: float(getattr(self, n)) for n in PARAM_NAMES}
+        """The paper's 8 parameters, and each extra one that is set (finite)."""
+        return {n: float(getattr(self, n)) for n in ALL_NAMES if n in PARAM_NAMES or math.isfinite(getattr(self, n))}
+
+    @property
+    def crushing_force(self) -> float:
+        """The force (N) at which a finger breaks the target: crush_strength x mass_scale^CRUSH_DENSITY_EXPONENT.
+        The geometry is fixed, so mass_scale is the density's multiplier, and a cellular material's crushing stress
+        grows with its density (linearly for prismatic cells loaded along their axis; Gibson & Ashby)."""
+        return self.crush_strength * self.mass_scale**CRUSH_DENSITY_EXPONENT
 
     @classmethod
-    def from_array(cls, values) -> PhysicsParams:
+    def from_array(cls, values, names: tuple[str, ...] = PARAM_NAMES) -> PhysicsParams:
         values = np.asarray(values, dtype=np.float64)
-        if values.shape != (len(PARAM_NAMES),):
-            raise ValueError(f"physics vector must have shape ({len(PARAM_NAMES)},), got {values.shape}")
-        return cls(**{n: float(v) for n, v in zip(PARAM_NAMES, values)})
+        if values.shape != (len(names),):
+            raise ValueError(f"physics vector must have shape ({len(names)},), got {values.shape}")
+        return cls(**{n: float(v) for n, v in zip(names, values)})
 
     def replace(self, **overrides) -> PhysicsParams:
-        unknown = sorted(set(overrides) - set(PARAM_NAMES))
+        unknown = sorted(set(overrides) - set(ALL_NAMES))
         if unknown:
-            raise ValueError(f"unknown physics parameter(s) {unknown}; accepted names: {list(PARAM_NAMES)}")
+            raise ValueError(f"unknown physics parameter(s) {unknown}; accepted names: {list(ALL_NAMES)}")
         values = {}
         for name, value in overrides.items():
             try:
@@ -87,6 +107,8 @@ def check_params(params: PhysicsParams) -> None:
     for name, value in params.to_dict().items():
         if not math.isfinite(value):
             raise ValueError(f"physics.{name} must be finite, got {value}")
+    if not params.crush_strength > 0:
+        raise ValueError(f"physics.crush_strength must be > 0 N (inf: unbreakable), got {params.crush_strength}")
     for name in ("mu_obj", "mu_table", "mu_gripper"):
         if getattr(params, name) < 0:
             raise ValueError(f"physics.{name} must be >= 0, got {getattr(params, name)}")
@@ -115,7 +137,9 @@ def _paper_ranges() -> dict[str, tuple[float, float]]:
 
 @dataclass(frozen=True)
 class PhysicsRanges:
-    """Uniform sampling (or normalization) ranges, one (low, high) pair per parameter, in PARAM_NAMES order."""
+    """Sampling (and normalization) ranges, one (low, high) pair per parameter: the paper's 8 of PARAM_NAMES, then any
+    of EXTRA_NAMES a task needs. Each parameter is drawn uniformly on its phi scale (uniform, or log-uniform where its
+    transform is 'log')."""
 
     bounds: dict[str, tuple[float, float]] = field(default_factory=_paper_ranges)
     """Parameter name -> (low, high). low == high fixes a parameter."""
@@ -124,12 +148,13 @@ class PhysicsRanges:
 
     def __post_init__(self):
         missing = [n for n in PARAM_NAMES if n not in self.bounds]
-        unknown = sorted(set(self.bounds) - set(PARAM_NAMES))
+        unknown = sorted(set(self.bounds) - set(ALL_NAMES))
         if missing or unknown:
             raise ValueError(
-                f"physics ranges need exactly the names {list(PARAM_NAMES)}; missing {missing}, unknown {unknown}"
+                f"physics ranges need the names {list(PARAM_NAMES)} and may add {list(EXTRA_NAMES)}; "
+                f"missing {missing}, unknown {unknown}"
             )
-        for name in PARAM_NAMES:
+        for name in self.names:
             low, high = self.bounds[name]
             where = f"physics range {name}=({low}, {high})"
             if not (math.isfinite(low) and math.isfinite(high)):
@@ -138,6 +163,8 @@ class PhysicsRanges:
                 raise ValueError(f"{where}: min must be <= max")
             if name.startswith("mu_") and low <= 0:
                 raise ValueError(f"{where}: friction must be > 0")
+            if name == "crush_strength" and low <= 0:
+                raise ValueError(f"{where}: crushing strength must be > 0 N")
             if name == "mass_scale" and low <= 0:
                 raise ValueError(f"{where}: mass scale must be > 0")
             if name == "restitution" and not (0 <= low and high <= MAX_RESTITUTION):
@@ -145,8 +172,8 @@ class PhysicsRanges:
             if name.startswith("damping") and low < 0:
                 raise ValueError(f"{where}: damping must be >= 0")
         for name, kind in self.transform.items():
-            if name not in PARAM_NAMES:
-                raise ValueError(f"physics transform for unknown parameter {name!r}; accepted: {list(PARAM_NAMES)}")
+            if name not in self.names:
+                raise ValueError(f"physics transform for unknown parameter {name!r}; accepted: {list(self.names)}")
             if kind not in ("identity", "log"):
                 raise ValueError(f"physics transform {name}={kind!r}: accepted 'identity' or 'log'")
             if kind == "log" and min(abs(v) for v in self.bounds[name]) == 0:
@@ -154,31 +181,68 @@ class PhysicsRanges:
             if kind == "log" and self.bounds[name][0] * self.bounds[name][1] < 0:
                 raise ValueError(f"physics transform {name}='log' needs bounds of one sign, got {self.bounds[name]}")
 
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The entries of e these ranges define, in order: PARAM_NAMES, then the extra ones present."""
+        return PARAM_NAMES + tuple(n for n in EXTRA_NAMES if n in self.bounds)
+
     def with_bounds(self, **bounds: tuple[float, float]) -> PhysicsRanges:
         merged = dict(self.bounds)
         for name, value in bounds.items():
-            if name not in PARAM_NAMES:
-                raise ValueError(f"unknown physics parameter {name!r}; accepted names: {list(PARAM_NAMES)}")
+            if name not in self.names:
+                raise ValueError(f"unknown physics parameter {name!r}; accepted names: {list(self.names)}")
             merged[name] = (float(value[0]), float(value[1]))
         return PhysicsRanges(bounds=merged, transform=dict(self.transform))
 
     def lows(self) -> np.ndarray:
-        return np.array([self.bounds[n][0] for n in PARAM_NAMES], dtype=np.float64)
+        return np.array([self.bounds[n][0] for n in self.names], dtype=np.float64)
 
     def highs(self) -> np.ndarray:
-        return np.array([self.bounds[n][1] for n in PARAM_NAMES], dtype=np.float64)
+        return np.array([self.bounds[n][1] for n in self.names], dtype=np.float64)
 
     def contains(self, params: PhysicsParams) -> bool:
-        x = params.as_array()
+        x = params.as_array(self.names)
         return bool(np.all(x >= self.lows()) and np.all(x <= self.highs()))
 
 
 PAPER_RANGES = PhysicsRanges()
 
 
+def _space_ranges() -> PhysicsRanges:
+    # The space family (task card in sim/space.py): Earth to near-microgravity and mass over 25x, both drawn and
+    # normalized on a log scale; slippery to grippy objects and tables; contact as bouncy as it stays physical; and
+    # the targets' crushing strength (N at nominal density).
+    return PhysicsRanges(
+        bounds={
+            "mu_obj": (0.05, 1.2),
+            "mu_table": (0.05, 1.0),
+            "mu_gripper": (0.5, 1.0),
+            "mass_scale": (0.2, 5.0),
+            "gravity_z": (-9.81, -0.1),
+            "restitution": (0.0, 0.4),
+            "damping_lin": (0.0, 0.4),
+            "damping_ang": (0.0, 0.4),
+            "crush_strength": (5.0, 15.0),
+        },
+        transform={"gravity_z": "log", "mass_scale": "log", "crush_strength": "log"},
+    )
+
+
+SPACE_RANGES = _space_ranges()
+
+
 def sample(rng: np.random.Generator, ranges: PhysicsRanges = PAPER_RANGES) -> PhysicsParams:
-    """Draw every parameter independently and uniformly from its range (paper Sec. 7.1)."""
-    return PhysicsParams.from_array(rng.uniform(ranges.lows(), ranges.highs()))
+    """Draw every parameter independently and uniformly from its range on its phi scale (paper Sec. 7.1; a
+    log-transformed parameter log-uniformly, so each decade of gravity is drawn as often)."""
+    if not ranges.transform:  # the paper's ranges: one uniform draw per parameter, as always
+        return PhysicsParams.from_array(rng.uniform(ranges.lows(), ranges.highs()), ranges.names)
+    lows, highs = ranges.lows(), ranges.highs()
+    logs = np.array([ranges.transform.get(n) == "log" for n in ranges.names])
+    sign = np.where(logs, np.sign(lows), 1.0)
+    a = np.where(logs, np.log(np.abs(np.where(logs, lows, 1.0))), lows)
+    b = np.where(logs, np.log(np.abs(np.where(logs, highs, 1.0))), highs)
+    phi = rng.uniform(np.minimum(a, b), np.maximum(a, b))  # (a negative range's log runs the other way)
+    return PhysicsParams.from_array(np.where(logs, sign * np.exp(phi), phi), ranges.names)
 
 
 def _phi(name: str, values: np.ndarray, ranges: PhysicsRanges) -> np.ndarray:
@@ -190,12 +254,13 @@ def _phi(name: str, values: np.ndarray, ranges: PhysicsRanges) -> np.ndarray:
 def normalize(params: PhysicsParams, ranges: PhysicsRanges = PAPER_RANGES) -> tuple[np.ndarray, np.ndarray]:
     """e of Eq. env_norm_method: 2 (phi(u) - phi(min)) / (phi(max) - phi(min)) - 1, clipped to [-1, 1].
 
-    Returns (e, saturated): saturated[i] is True where the raw value fell outside the normalization range, so e_i
-    was clipped. A fixed parameter (min == max) maps to 0.
+    Returns (e, saturated), one entry per name of `ranges.names`: saturated[i] is True where the raw value fell outside
+    the normalization range, so e_i was clipped. A fixed parameter (min == max) maps to 0.
     """
-    e = np.zeros(len(PARAM_NAMES), dtype=np.float64)
-    x = params.as_array()
-    for i, name in enumerate(PARAM_NAMES):
+    names = ranges.names
+    e = np.zeros(len(names), dtype=np.float64)
+    x = params.as_array(names)
+    for i, name in enumerate(names):
         lo, hi = ranges.bounds[name]
         if hi == lo:
             continue
@@ -210,7 +275,7 @@ def denormalize(e, ranges: PhysicsRanges = PAPER_RANGES) -> PhysicsParams:
     range's edge): what a controller that is told e knows."""
     e = np.clip(np.asarray(e, dtype=np.float64), -1.0, 1.0)
     values = []
-    for i, name in enumerate(PARAM_NAMES):
+    for i, name in enumerate(ranges.names):
         lo, hi = ranges.bounds[name]
         if ranges.transform.get(name, "identity") == "log":
             sign = 1.0 if lo > 0 else -1.0
@@ -218,7 +283,7 @@ def denormalize(e, ranges: PhysicsRanges = PAPER_RANGES) -> PhysicsParams:
             values.append(sign * float(np.exp(p_lo + (e[i] + 1.0) / 2.0 * (p_hi - p_lo))))
         else:
             values.append(float(lo + (e[i] + 1.0) / 2.0 * (hi - lo)))
-    return PhysicsParams.from_array(values)
+    return PhysicsParams.from_array(values, ranges.names)
 
 
 def restitution_to_dampratio(restitution: float) -> float:

@@ -52,6 +52,7 @@ Reward
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import OrderedDict
 
@@ -100,7 +101,13 @@ FORCE_NOISE_ARM = 0.05
 """Lever (m) turning the force noise of `TaskConfig.force_noise` into the torque readings' (N m)."""
 LIFT_STARTED = 0.005
 """A grasp counts as lifted once the object or the TCP has risen this far (m) since the grasp closed."""
+TOUCH_GAP = 0.003
+"""A gripper part this close (m) to the target counts as touching it, for `floated_away`."""
 FAILURES = ("slip", "insufficient_lift", "missed", "knocked_off", "no_grasp", "sim_unstable")
+SPACE_FAILURES = ("crushed", "floated_away")
+"""Failure classes of the tasks whose targets break (`crush_strength` in e) or float (`TaskConfig.float_away`):
+- `crushed`: a pad pressed on the target harder than its crushing force (terminated);
+- `floated_away`: touched by the gripper, not held, and moved `float_away` from where it rested (terminated)."""
 
 
 class GraspLiftEnv(gym.Env):
@@ -118,11 +125,12 @@ class GraspLiftEnv(gym.Env):
         self._gripper_pool = list(config.gripper_ids) or list(range(config.n_grippers))
         self._targets: OrderedDict[str, Target] = OrderedDict()
 
-        n_act = 5 if config.action_mode == "pos_yaw" else 4
+        n_act = (5 if config.action_mode == "pos_yaw" else 4) + (1 if config.squeeze_action else 0)
         self.action_space = spaces.Box(-1.0, 1.0, (n_act,), dtype=np.float32)
+        self.context_names = config.normalization_ranges.names
         obs = {
             "p": spaces.Box(-np.inf, np.inf, (3,), dtype=np.float32),
-            "e": spaces.Box(-1.0, 1.0, (len(phys.PARAM_NAMES),), dtype=np.float32),
+            "e": spaces.Box(-1.0, 1.0, (len(self.context_names),), dtype=np.float32),
         }
         if config.proprioception:
             obs["proprio"] = spaces.Box(-np.inf, np.inf, (5 if config.setpoint_error else 2,), dtype=np.float32)
@@ -233,6 +241,8 @@ class GraspLiftEnv(gym.Env):
             params = params.replace(**forced)
             phys.check_params(params)
         target = self._resolve_object(options["object"]) if "object" in options else self._target(object_entry)
+        if cfg.target_mass is not None:
+            target = dataclasses.replace(target, nominal_mass=cfg.target_mass, density=cfg.target_mass / target.volume)
         if "gripper" in options:
             gripper_id = options["gripper"]
         gripper = make_gripper(gripper_id, self.config.gripper_ranges)
@@ -264,7 +274,11 @@ class GraspLiftEnv(gym.Env):
         self._physics_dict = params.to_dict()
         self.params, self.target, self.gripper = params, target, gripper
         self.e, saturated = phys.normalize(params, cfg.normalization_ranges)
-        self.e_saturated = {n: bool(s) for n, s in zip(phys.PARAM_NAMES, saturated)}
+        self.e_saturated = {n: bool(s) for n, s in zip(self.context_names, saturated)}
+        self._crushing_force = params.crushing_force  # inf: unbreakable
+        self._crushed = False
+        self._touched = False
+        self._rest_pos = data.xpos[handles.target_body].copy()
         self._setpoint = np.array([*tcp, yaw0])
         self._finger_setpoint = 0.0
         self._rest_z = float(data.xpos[handles.target_body][2])
@@ -351,7 +365,12 @@ class GraspLiftEnv(gym.Env):
         goal = [min(max(start[i] + scale * act[i], tcp[i] - SETPOINT_LEAD), tcp[i] + SETPOINT_LEAD) for i in range(3)]
         goal[2] = max(goal[2], -0.02)
         goal.append(start[3] + cfg.max_yaw_step * act[3] if cfg.action_mode == "pos_yaw" else start[3])
-        finger_goal = (act[-1] + 1.0) / 2.0 * self.gripper.max_aperture / 2.0
+        grip = act[4 if cfg.action_mode == "pos_yaw" else 3]
+        if cfg.squeeze_action:  # the jaws' force limit, log-spaced over squeeze_range
+            low, high = cfg.squeeze_range
+            squeeze = low * (high / low) ** ((act[-1] + 1.0) / 2.0)
+            model.actuator_forcerange[4:6] = (-squeeze, squeeze)
+        finger_goal = (grip + 1.0) / 2.0 * self.gripper.max_aperture / 2.0
         finger_step = FINGER_SPEED * CONTROL_DT / INTERPOLATION_CHUNKS
         finger = self._finger_setpoint
         descent_while_closing = max(0.0, -act[2]) if finger_goal > finger else 0.0
@@ -363,6 +382,10 @@ class GraspLiftEnv(gym.Env):
             ctrl[:] = (start[0] + (goal[0] - start[0]) * f, start[1] + (goal[1] - start[1]) * f,
                        start[2] + (goal[2] - start[2]) * f, start[3] + (goal[3] - start[3]) * f, finger, finger)
             mujoco.mj_step(model, data, nstep=SUBSTEPS // INTERPOLATION_CHUNKS)
+            if self._crushing_force < math.inf and not self._crushed:
+                self._crushed = self._pad_force() > self._crushing_force
+            if cfg.float_away is not None and not self._touched:
+                self._touched = self._gripper_contact()  # a light knock may end within the step
         # MuJoCo answers a diverging state (bad qacc) by resetting data, which rewinds the clock: catch it here.
         unstable = abs(data.time - expected_time) > 0.5 * TIMESTEP
         self._finger_setpoint = finger
@@ -402,6 +425,30 @@ class GraspLiftEnv(gym.Env):
         touching = {a + b - target for (a, b), dist in zip(geoms, dists) if dist < PAD_SENSE_GAP and target in (a, b)}
         return left in touching, right in touching
 
+    def _gripper_contact(self) -> bool:
+        """Whether any part of the gripper touches the target now, within TOUCH_GAP (checked at 100 Hz, so a knock
+        that lasts less than a check still counts)."""
+        data, h = self.data, self.handles
+        target, gripper = h.target_geom, set(h.gripper_geoms)
+        for i in range(data.ncon):
+            a, b = data.contact.geom[i]
+            if ((a == target and b in gripper) or (b == target and a in gripper)) and data.contact.dist[i] < TOUCH_GAP:
+                return True
+        return False
+
+    def _pad_force(self) -> float:
+        """The larger of the two pads' normal forces (N) on the target now, each summed over its contact points."""
+        data, h = self.data, self.handles
+        target, (left, right) = h.target_geom, h.finger_geoms
+        wrench, pads = np.zeros(6), {left: 0.0, right: 0.0}
+        for i in range(data.ncon):
+            a, b = data.contact.geom[i]
+            other = b if a == target else a if b == target else None
+            if other in pads:
+                mujoco.mj_contactForce(self.model, data, i, wrench)
+                pads[other] += float(wrench[0])
+        return max(pads.values())
+
     def _evaluate(self, unstable: bool = False) -> dict:
         """Compute the episode's state once per step; reward, termination and info all read it."""
         data, h, cfg = self.data, self.handles, self.config
@@ -433,6 +480,7 @@ class GraspLiftEnv(gym.Env):
             ):
                 self._was_lifted = True  # the gripper rose with (or after) the grasp: losing it now is a slip
             self._lost_streak = 0 if grasped else self._lost_streak + 1
+            self._touched |= left or right or (cfg.float_away is not None and self._gripper_contact())
             closed_empty = (not grasped) and gap < 0.5 * self._grasp_width
             if closed_empty:
                 low = tcp[2] if self._closed_empty_min_z is None else min(self._closed_empty_min_z, tcp[2])
@@ -443,6 +491,11 @@ class GraspLiftEnv(gym.Env):
                 if (abs(obj[0]) > TABLE_LIMIT or abs(obj[1]) > TABLE_LIMIT or obj[2] < -0.02
                         or (obj[2] > WORKSPACE_TOP and not grasped)):
                     self._failure = "knocked_off"
+                elif self._crushed:
+                    self._failure = "crushed"
+                elif (cfg.float_away is not None and self._touched and not grasped
+                      and math.dist(obj, self._rest_pos.tolist()) >= cfg.float_away):
+                    self._failure = "floated_away"
                 elif self._was_lifted and self._lost_streak >= 2:
                     self._failure = "slip"
                 elif closed_empty and not self._was_lifted and tcp[2] > self._closed_empty_min_z + 0.03:

@@ -1,0 +1,60 @@
+"""GraspLiftSpace-v0: the grasp-and-lift task from Earth to near-microgravity, where the context decides the grasp.
+
+Everything of GraspLift-v0 holds (`sim.task`) except what follows.
+
+Context (e, 9 entries)
+    The paper's 8 over wider ranges, then one more (`physics.SPACE_RANGES`): gravity_z -9.81 .. -0.1 m/s^2 (Earth,
+    Mars -3.71, the Moon -1.62, small bodies), mass_scale 0.2 .. 5 and crush_strength 5 .. 15 N, these three drawn
+    and normalized on a log scale; mu_obj 0.05 .. 1.2, mu_table 0.05 .. 1.0, mu_gripper 0.5 .. 1.0, restitution
+    0 .. 0.4 (below `physics.MAX_RESTITUTION`, the most MuJoCo's contacts reproduce), damping 0 .. 0.4 1/s. Every
+    target weighs 0.1 kg at mass_scale 1 (`TaskConfig.target_mass`), so mass_scale tells the mass (0.02 .. 0.5 kg).
+
+Mechanisms (each physical, none reads e; chosen by measurement: `benchmarks/results/context_value_space.json`)
+    - A force-controlled gripper: the action's last entry is the squeeze, each jaw's force limit, 0.3 .. 30 N on a
+      log scale (`TaskConfig.squeeze_action`). A two-pad hold needs 2 mu_pair F >= m (|g| + a): the squeeze that
+      holds grows with weight and lift acceleration over the pads' friction with the target.
+    - Fragile targets: a finger pressing on the target harder than its crushing force breaks it (`crushed`, checked
+      at 100 Hz, so a pad's impact counts). The crushing force is crush_strength x mass_scale: at a fixed geometry,
+      the strength of a porous or cellular material grows with its density (linearly for prismatic cells crushed
+      along their axis, Gibson & Ashby, Cellular Solids, 1997). A light target is held only inside a narrow band of
+      squeeze and a heavy one at high gravity needs a squeeze that crushes a light one, so no single squeeze serves
+      the distribution. (With a crushing force independent of the mass, a blind squeeze matches an aware one wherever
+      every context stays solvable: `benchmarks/results/squeeze_window_bound.json`.)
+    - A time budget: the horizon is 36 control steps (1.8 s, a capture window), which a full-speed lift meets and a
+      slow one, whose gentler onset would lower the hold the squeeze must give, mostly does not (a lift at 0.3 of
+      full speed needs a median 36 steps).
+    - Floating away: a target that the gripper touched, not held, and that moved 5 cm from where it rested ends the
+      episode (`floated_away`): at low gravity on a slippery table a push is not stopped by friction.
+
+Success is GraspLift-v0's, the same in every gravity: held by both pads and carried >= 8 cm above its rest pose for
+3 steps.
+"""
+
+from __future__ import annotations
+
+from adaptgrasp.sim import physics as phys
+from adaptgrasp.sim.config import TaskConfig
+
+TASK_ID = "adaptgrasp/GraspLiftSpace-v0"
+TARGET_MASS = 0.1
+"""Nominal mass (kg) of every target of the space family."""
+FLOAT_AWAY = 0.05
+HORIZON = 36
+"""Distance (m) from its rest position at which a touched, unheld target has floated away."""
+
+SPACE_TASK = TaskConfig(
+    physics_ranges=phys.SPACE_RANGES,
+    normalization_ranges=phys.SPACE_RANGES,
+    squeeze_action=True,
+    target_mass=TARGET_MASS,
+    float_away=FLOAT_AWAY,
+    horizon=HORIZON,
+)
+"""The space family's task: GraspLift-v0's defaults with the ranges and mechanisms of the module docstring."""
+
+
+def make_env(config: TaskConfig | None = None, render_mode: str | None = None, **overrides):
+    """The space family's env (the Gymnasium entry point): SPACE_TASK with any TaskConfig overrides."""
+    from adaptgrasp.sim.task import GraspLiftEnv
+
+    return GraspLiftEnv(config or SPACE_TASK, render_mode=render_mode, **overrides)
