@@ -32,6 +32,12 @@ REACTIVE_RAMP = 0.15
 REACTIVE_LAG = 0.5
 """... and it counts a slip when the object rose less than this share of the TCP's rise over the last step."""
 MODES = ("fixed", "adaptive", "reactive")
+TIP_CLEARANCE = 0.004
+"""The fingertips stay this far (m) above the table: the grasp height of a target whose centre lies lower ..."""
+FLAT_HEIGHT = 0.02
+"""... except a target under this height (m), pinched with the fingertips on the table: on the YCB meshes the
+oracle lifts flat targets under 1 cm in 0.81 of episodes so, against 0.23 with the tips 4 mm up (1-1.5 cm: 0.97
+against 0.61; taller targets unchanged). The training families are all taller."""
 
 
 @dataclass(frozen=True)
@@ -125,7 +131,8 @@ class ScriptedController:
         setpoint = env._setpoint[:3]
         scale = cfg.max_displacement
         top = env._rest_z + env.target.extents[2] - env.target.rest_height
-        grasp_z = max(env._rest_z, TIP_BELOW_TCP + 0.004) + s.grasp_raise
+        clearance = 0.0 if env.target.extents[2] < FLAT_HEIGHT else TIP_CLEARANCE
+        grasp_z = max(env._rest_z, TIP_BELOW_TCP + clearance) + s.grasp_raise
         hover_z = top + TIP_BELOW_TCP + s.hover
         yaw = env._setpoint[3]
         aim = obj[:2] + s.aim_offset * np.array([math.cos(yaw), math.sin(yaw)])
