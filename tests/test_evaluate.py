@@ -241,3 +241,18 @@ def test_evaluate_run_at_a_chosen_policy_step(tmp_path, tiny_state_run):
     with pytest.raises(ValueError, match="no policy at step 300"):
         evaluate_run(run, tmp_path / "at300", EvalSpec(episodes=1), progress=False, step=300)
     assert not (tmp_path / "at300").exists()  # refused before any work
+
+
+def test_the_flat_and_thin_families_are_an_object_set_of_their_own():
+    from adaptgrasp.sim.config import TaskConfig
+    from adaptgrasp.sim.objects import FLAT_THIN_FAMILIES, TRAIN_FAMILIES
+
+    overrides = EvalSpec(objects="flat_thin").task_overrides(TaskConfig())
+    assert overrides["object_families"] == FLAT_THIN_FAMILIES and not set(FLAT_THIN_FAMILIES) & set(TRAIN_FAMILIES)
+    from adaptgrasp.sim.task import GraspLiftEnv
+
+    env = GraspLiftEnv(snapshot=False, object_families=overrides["object_families"],
+                       object_seeds=overrides["object_seeds"])
+    families = {env.reset(seed=s)[1]["object_id"].split("/")[0] for s in range(12)}
+    assert families and families <= set(FLAT_THIN_FAMILIES)
+    env.close()

@@ -13,6 +13,8 @@ import trimesh
 from adaptgrasp.sim import objects
 from adaptgrasp.sim.objects import (
     FAMILIES,
+    FAMILY_LIMITS,
+    FLAT_THIN_FAMILIES,
     HELD_OUT_FAMILIES,
     TRAIN_FAMILIES,
     SizeLimits,
@@ -93,9 +95,11 @@ def assert_within(target: Target, limits: SizeLimits) -> None:
 
 def test_family_split() -> None:
     assert not set(HELD_OUT_FAMILIES) & set(TRAIN_FAMILIES)
-    assert set(HELD_OUT_FAMILIES) | set(TRAIN_FAMILIES) == set(FAMILIES)
-    assert len(set(FAMILIES)) == len(FAMILIES) == 8
+    assert not set(FLAT_THIN_FAMILIES) & set(TRAIN_FAMILIES + HELD_OUT_FAMILIES)
+    assert set(HELD_OUT_FAMILIES) | set(TRAIN_FAMILIES) | set(FLAT_THIN_FAMILIES) == set(FAMILIES)
+    assert len(set(FAMILIES)) == len(FAMILIES) == 11
     assert HELD_OUT_FAMILIES == ("hex_prism", "superquadric")
+    assert TRAIN_FAMILIES == ("box", "cylinder", "ellipsoid", "capsule", "tri_prism", "morphed_cube")
 
 
 @pytest.mark.parametrize("family", FAMILIES)
@@ -114,7 +118,7 @@ def test_family_shapes_are_valid(family: str) -> None:
         assert target.id == f"{family}/{seed}" and target.family == family and target.seed == seed
         assert target.source is None
         assert_valid_mesh(target)
-        assert_within(target, LIMITS)
+        assert_within(target, FAMILY_LIMITS.get(family, LIMITS))
         assert len(target.faces) <= 400
         assert LIMITS.mass_range[0] <= target.nominal_mass <= LIMITS.mass_range[1]
         assert all(type(value) is float for value in target.params.values())
@@ -404,3 +408,18 @@ def test_generate_refuses_foreign_folder(tmp_path) -> None:
         generate_target_set(tmp_path / "new", 0, progress=False)
     with pytest.raises(ValueError, match="accepted families"):
         generate_target_set(tmp_path / "new", 3, families=("box", "cone"), progress=False)
+
+
+def test_flat_and_thin_families_are_flatter_and_thinner_than_the_default_limits_and_graspable() -> None:
+    from adaptgrasp.sim.episodes import run_episodes
+    from adaptgrasp.sim.scripted import Oracle, ScriptedController
+    from adaptgrasp.sim.task import GraspLiftEnv
+
+    heights = [make_target(f, s).extents[2] for f in ("disc", "slab") for s in range(30)]
+    assert max(heights) <= 0.02 + TOL and min(heights) < LIMITS.min_height / 2
+    assert max(make_target("rod", s).extents[1] for s in range(30)) < LIMITS.min_width
+    for family in FLAT_THIN_FAMILIES:  # the e-aware oracle lifts them (300 randomized episodes: 0.97-1.00)
+        env = GraspLiftEnv(snapshot=False, object_families=(family,))
+        records = run_episodes(env, Oracle(ScriptedController("adaptive")), range(8))
+        assert sum(r["success"] for r in records) >= 7, family
+        env.close()

@@ -34,7 +34,7 @@ from adaptgrasp.files import write_atomic, write_json
 from adaptgrasp.metrics import bootstrap_ci
 from adaptgrasp.sim.physics import PARAM_NAMES
 
-OBJECT_SETS = ("train", "held_out_seeds", "held_out_families")
+OBJECT_SETS = ("train", "held_out_seeds", "held_out_families", "flat_thin")
 GRIPPER_SETS = ("train", "held_out")
 E_MODES = ("true", "stale", "zero")
 EVAL_SEED = 5_000_000
@@ -98,8 +98,9 @@ class EvalSpec:
     seed: int = EVAL_SEED
     """Episode seeds are seed, seed + 1, ... (the same in every cell)."""
     objects: str = "train"
-    """'train', 'held_out_seeds' (unseen seeds of the training families), 'held_out_families', a third-party set
-    fetched by `adaptgrasp data third-party` ('ycb'), or a folder of OBJ/STL meshes."""
+    """'train', 'held_out_seeds' (unseen seeds of the training families), 'held_out_families', 'flat_thin' (the
+    disc, slab and rod families, which training does not draw), a third-party set fetched by `adaptgrasp data
+    third-party` ('ycb'), or a folder of OBJ/STL meshes."""
     grippers: str = "train"
     """'train' or 'held_out' (morphology ids >= 100,000)."""
     physics: tuple[str, ...] = ()
@@ -179,13 +180,19 @@ class EvalSpec:
         """TaskConfig fields of this shift, on top of the run's training task `base`."""
         from adaptgrasp.grammar.dataset import HELD_OUT_OBJECT_SEEDS
         from adaptgrasp.sim.grippers import held_out_ids
-        from adaptgrasp.sim.objects import HELD_OUT_FAMILIES, TRAIN_FAMILIES
+        from adaptgrasp.sim.objects import (
+            FLAT_THIN_FAMILIES,
+            HELD_OUT_FAMILIES,
+            TRAIN_FAMILIES,
+        )
 
         overrides: dict = {}
         if self.objects == "held_out_seeds":
             overrides.update(object_families=TRAIN_FAMILIES, object_seeds=HELD_OUT_OBJECT_SEEDS, object_ids=())
         elif self.objects == "held_out_families":
             overrides.update(object_families=HELD_OUT_FAMILIES, object_seeds=(0, 200), object_ids=())
+        elif self.objects == "flat_thin":
+            overrides.update(object_families=FLAT_THIN_FAMILIES, object_seeds=(0, 200), object_ids=())
         elif self.objects != "train":
             from adaptgrasp.sim.objects.third_party import SETS as THIRD_PARTY_SETS
             from adaptgrasp.sim.objects.third_party import folder_of

@@ -65,13 +65,14 @@ class DatasetConfig:
 def split_env_kwargs(split: str, config: DatasetConfig) -> dict:
     """TaskConfig fields of each split's episodes (physics randomized as in training, snapshot on)."""
     from adaptgrasp.sim.grippers import held_out_ids
-    from adaptgrasp.sim.objects import FAMILIES
+    from adaptgrasp.sim.objects import FAMILIES, FLAT_THIN_FAMILIES
 
     kwargs = {"start_yaw": config.start_yaw, "snapshot": True}
     if split == "train":
         return kwargs
-    if split == "held_out_objects":  # unseen seeds of every family, the held-out families included
-        return {**kwargs, "object_families": FAMILIES, "object_seeds": HELD_OUT_OBJECT_SEEDS}
+    if split == "held_out_objects":  # unseen seeds of the training and the held-out families (in FAMILIES order)
+        families = tuple(f for f in FAMILIES if f not in FLAT_THIN_FAMILIES)
+        return {**kwargs, "object_families": families, "object_seeds": HELD_OUT_OBJECT_SEEDS}
     if split == "held_out_grippers":
         return {**kwargs, "gripper_ids": tuple(held_out_ids(100))}
     raise ValueError(f"split must be one of {list(SPLITS)}, got {split!r}")

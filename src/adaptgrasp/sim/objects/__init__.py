@@ -15,6 +15,8 @@ collision shape, the inertia and the mesh agree.
 
 from adaptgrasp.sim.objects.families import (
     FAMILIES,
+    FAMILY_LIMITS,
+    FLAT_THIN_FAMILIES,
     HELD_OUT_FAMILIES,
     TRAIN_FAMILIES,
     SizeLimits,
@@ -32,6 +34,8 @@ from adaptgrasp.sim.objects.sets import (
 
 __all__ = [
     "FAMILIES",
+    "FAMILY_LIMITS",
+    "FLAT_THIN_FAMILIES",
     "FORMAT_VERSION",
     "HELD_OUT_FAMILIES",
     "SizeLimits",

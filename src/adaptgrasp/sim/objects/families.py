@@ -26,9 +26,23 @@ FAMILIES: tuple[str, ...] = (
     "hex_prism",
     "morphed_cube",
     "superquadric",
+    "disc",
+    "slab",
+    "rod",
 )
 HELD_OUT_FAMILIES: tuple[str, ...] = ("hex_prism", "superquadric")
-TRAIN_FAMILIES: tuple[str, ...] = tuple(f for f in FAMILIES if f not in HELD_OUT_FAMILIES)
+FLAT_THIN_FAMILIES: tuple[str, ...] = ("disc", "slab", "rod")
+"""Coins and lids, phones and books, pens and cutlery: flatter and thinner than the default size limits allow, each
+with its own (FAMILY_LIMITS). Not in TRAIN_FAMILIES until a grammar refit and training with them are measured."""
+TRAIN_FAMILIES: tuple[str, ...] = tuple(f for f in FAMILIES if f not in HELD_OUT_FAMILIES + FLAT_THIN_FAMILIES)
+FAMILY_LIMITS: dict[str, SizeLimits] = {
+    # Heights from 6 mm: the oracle pinches targets this flat from the table (scripted.FLAT_HEIGHT).
+    "disc": SizeLimits(min_width=0.03, max_width=0.05, max_length=0.05, min_height=0.006, max_height=0.02),
+    "slab": SizeLimits(min_width=0.025, max_width=0.05, max_length=0.08, min_height=0.006, max_height=0.02),
+    # Lying rods 1-2 cm thick: thinner than the default 2.5 cm grasp width, as tall as they are wide.
+    "rod": SizeLimits(min_width=0.01, max_width=0.02, max_length=0.08, min_height=0.01, max_height=0.02),
+}
+"""The size limits a family is drawn in when the caller gives the default SizeLimits()."""
 
 # Round shapes: ring segments and latitude rings. Faces of a hull of N points in convex position
 # are 2N - 4, so these keep every family under ~400 faces.
@@ -226,6 +240,9 @@ _BUILDERS: dict[str, Callable[[np.random.Generator, SizeLimits], tuple[np.ndarra
     "hex_prism": _hex_prism,
     "morphed_cube": _morphed_cube,
     "superquadric": _superquadric,
+    "disc": _cylinder,
+    "slab": _box,
+    "rod": _capsule,
 }
 
 
@@ -244,6 +261,8 @@ def make_target(family: str, seed: int, limits: SizeLimits = SizeLimits()) -> Ta
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"target seed must be a non-negative integer, got {seed!r}")
     seed = int(seed)
+    if limits == SizeLimits():
+        limits = FAMILY_LIMITS.get(family, limits)
     rng = np.random.default_rng([FAMILIES.index(family), seed])
     mass = float(rng.uniform(*limits.mass_range))
     points, params = _BUILDERS[family](rng, limits)

@@ -11,7 +11,6 @@ import numpy as np
 import trimesh
 from scipy.spatial import QhullError
 
-from adaptgrasp.sim.objects.families import FAMILIES
 from adaptgrasp.sim.objects.target import (
     SizeLimits,
     Target,
@@ -25,6 +24,9 @@ from adaptgrasp.sim.objects.target import (
 )
 
 _MESH_SUFFIXES = (".obj", ".stl")
+MESH_STREAM = 8
+"""First word of a user mesh's mass draw: the number of procedural families when meshes were added, fixed so that
+adding a family never moves a mesh's mass."""
 
 # ---------------------------------------------------------------------------------------------
 # User meshes
@@ -140,7 +142,7 @@ def target_from_mesh_file(path: str | os.PathLike, limits: SizeLimits = SizeLimi
             f"the upper bounds, leaving {'; '.join(violations)}",
             stacklevel=2,
         )
-    rng = np.random.default_rng([len(FAMILIES), seed, zlib.crc32(path.stem.encode())])
+    rng = np.random.default_rng([MESH_STREAM, seed, zlib.crc32(path.stem.encode())])
     mass = float(rng.uniform(*limits.mass_range))
     params = {"scale": scale, "rotation": rotation.tolist(), "file_centroid": centroid.tolist()}
     return assemble(f"mesh/{path.stem}", "mesh", -1, params, oriented * scale, hull_faces, mass, str(path))
