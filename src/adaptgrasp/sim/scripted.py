@@ -240,8 +240,10 @@ SPACE_CLOSE_SPEED = 0.2
 PRESHAPE_CLEARANCE = 0.03
 """The space controller opens its jaws only this much (m) wider than the target while descending, so a gentle
 closing is short."""
-REACTIVE_START_SQUEEZE = 0.7
-"""The reactive space controller starts at this squeeze (N) and doubles it at each slip it senses."""
+REACTIVE_START_SQUEEZE = 2.0
+"""The reactive space controller starts at this squeeze (N), the best single one for the space family
+(`adaptgrasp bench context`'s blind search), and doubles it at each slip it senses. (Starting at 0.7 N, gentler, it
+lifted 0.55 of 200 episodes against 0.82: most slips come too late to catch.)"""
 SPACE_KNOBS = ("squeeze", "lift_speed", "close_speed")
 SPACE_GRID = tuple((squeeze, lift, close) for squeeze in (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0, 5.6, 8.0, 11.0, 16.0)
                    for lift in (0.3, 1.0) for close in (0.2, 1.0))
