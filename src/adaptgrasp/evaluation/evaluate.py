@@ -139,11 +139,9 @@ class EvalSpec:
         if self.clutter > 6:
             raise ValueError(f"eval.clutter must lie in [0, 6], got {self.clutter}")
         from adaptgrasp.sim.objects.third_party import SETS as THIRD_PARTY_SETS
-        from adaptgrasp.sim.objects.third_party import folder_of
 
-        if self.objects in THIRD_PARTY_SETS:
-            folder_of(self.objects)  # fetched? (the error names the command that fetches it)
-        elif self.objects not in OBJECT_SETS and not Path(self.objects).is_dir():
+        # A third-party set must be fetched (the error names the command that fetches it).
+        if self._mesh_folder() is None and self.objects not in OBJECT_SETS:
             raise ValueError(f"eval.objects must be one of {list(OBJECT_SETS)}, a third-party set "
                              f"{sorted(THIRD_PARTY_SETS)} or a folder of meshes, got {self.objects!r}")
         if self.grippers not in GRIPPER_SETS:
@@ -176,6 +174,16 @@ class EvalSpec:
         names = [name for name, _ in sweeps]
         return [{**fixed, **dict(zip(names, values))} for values in itertools.product(*(v for _, v in sweeps))]
 
+    def _mesh_folder(self) -> Path | None:
+        """The folder of meshes `objects` names (a fetched third-party set, or a folder), or None for a named
+        procedural set."""
+        from adaptgrasp.sim.objects.third_party import SETS as THIRD_PARTY_SETS
+        from adaptgrasp.sim.objects.third_party import folder_of
+
+        if self.objects in THIRD_PARTY_SETS:
+            return folder_of(self.objects)
+        return Path(self.objects) if self.objects not in OBJECT_SETS and Path(self.objects).is_dir() else None
+
     def task_overrides(self, base) -> dict:
         """TaskConfig fields of this shift, on top of the run's training task `base`."""
         from adaptgrasp.grammar.dataset import HELD_OUT_OBJECT_SEEDS
@@ -194,11 +202,7 @@ class EvalSpec:
         elif self.objects == "flat_thin":
             overrides.update(object_families=FLAT_THIN_FAMILIES, object_seeds=(0, 200), object_ids=())
         elif self.objects != "train":
-            from adaptgrasp.sim.objects.third_party import SETS as THIRD_PARTY_SETS
-            from adaptgrasp.sim.objects.third_party import folder_of
-
-            folder = folder_of(self.objects) if self.objects in THIRD_PARTY_SETS else self.objects
-            overrides.update(mesh_folder=str(folder), mesh_folder_strict=self.strict, object_ids=())
+            overrides.update(mesh_folder=str(self._mesh_folder()), mesh_folder_strict=self.strict, object_ids=())
         if self.grippers == "held_out":
             overrides["gripper_ids"] = tuple(held_out_ids(100))
         _, ranges = parse_physics(self.physics)

@@ -236,13 +236,11 @@ def sample(rng: np.random.Generator, ranges: PhysicsRanges = PAPER_RANGES) -> Ph
     log-transformed parameter log-uniformly, so each decade of gravity is drawn as often)."""
     if not ranges.transform:  # the paper's ranges: one uniform draw per parameter, as always
         return PhysicsParams.from_array(rng.uniform(ranges.lows(), ranges.highs()), ranges.names)
-    lows, highs = ranges.lows(), ranges.highs()
+    # Uniform on each phi scale; the log of a negative range (gravity) runs the other way, so sort each pair.
+    bounds = np.array([sorted(_phi(n, np.array(ranges.bounds[n]), ranges)) for n in ranges.names])
+    phi = rng.uniform(bounds[:, 0], bounds[:, 1])
     logs = np.array([ranges.transform.get(n) == "log" for n in ranges.names])
-    sign = np.where(logs, np.sign(lows), 1.0)
-    a = np.where(logs, np.log(np.abs(np.where(logs, lows, 1.0))), lows)
-    b = np.where(logs, np.log(np.abs(np.where(logs, highs, 1.0))), highs)
-    phi = rng.uniform(np.minimum(a, b), np.maximum(a, b))  # (a negative range's log runs the other way)
-    return PhysicsParams.from_array(np.where(logs, sign * np.exp(phi), phi), ranges.names)
+    return PhysicsParams.from_array(np.where(logs, np.sign(ranges.lows()) * np.exp(phi), phi), ranges.names)
 
 
 def _phi(name: str, values: np.ndarray, ranges: PhysicsRanges) -> np.ndarray:

@@ -103,14 +103,17 @@ class ScriptedController:
             return self.settings.lift_speed
         if self.mode == "reactive":
             return MIN_LIFT_SPEED
+        ratio = grip_ratio(self._told(env).to_dict(), env.target.nominal_mass, env.gripper.grip_force)
+        # Lift speed grows linearly from the minimum at R = 1 (static hold only) to full speed at FULL_SPEED_GRIP_RATIO.
+        return float(np.clip((ratio - 1.0) / (FULL_SPEED_GRIP_RATIO - 1.0), MIN_LIFT_SPEED, 1.0))
+
+    def _told(self, env) -> phys.PhysicsParams:
+        """The physics e tells (what a policy observes, decoded back to physical units; a saturated entry decodes to
+        its range's edge), with each of blind_entries read as 0, its range's middle."""
         e = np.array(env.e, dtype=np.float64)
         for name in self.blind_entries:
             e[env.context_names.index(name)] = 0.0
-        # Decode e (what a policy observes) back to physical units; saturated entries decode to the range edge.
-        told = phys.denormalize(e, env.config.normalization_ranges).to_dict()
-        ratio = grip_ratio(told, env.target.nominal_mass, env.gripper.grip_force)
-        # Lift speed grows linearly from the minimum at R = 1 (static hold only) to full speed at FULL_SPEED_GRIP_RATIO.
-        return float(np.clip((ratio - 1.0) / (FULL_SPEED_GRIP_RATIO - 1.0), MIN_LIFT_SPEED, 1.0))
+        return phys.denormalize(e, env.config.normalization_ranges)
 
     def knobs_for(self, env) -> tuple[float, float, float]:
         """The episode's (squeeze N, lift speed, closing speed): the lift speed by mode, the others the settings'."""
@@ -255,12 +258,6 @@ class SpaceController(ScriptedController):
     the closing speed. `adaptive` (e-aware) reads the target's mass, friction, gravity and crushing force from e and
     squeezes inside the band between the hold it needs and the force that breaks it; `fixed` uses the settings;
     `reactive` (e-blind) closes gently at a light squeeze and doubles it each time it senses a slip."""
-
-    def _told(self, env) -> phys.PhysicsParams:
-        e = np.array(env.e, dtype=np.float64)
-        for name in self.blind_entries:
-            e[env.context_names.index(name)] = 0.0
-        return phys.denormalize(e, env.config.normalization_ranges)
 
     @staticmethod
     def hold_force(told: phys.PhysicsParams, mass: float) -> float:

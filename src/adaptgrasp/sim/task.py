@@ -382,10 +382,11 @@ class GraspLiftEnv(gym.Env):
             ctrl[:] = (start[0] + (goal[0] - start[0]) * f, start[1] + (goal[1] - start[1]) * f,
                        start[2] + (goal[2] - start[2]) * f, start[3] + (goal[3] - start[3]) * f, finger, finger)
             mujoco.mj_step(model, data, nstep=SUBSTEPS // INTERPOLATION_CHUNKS)
-            if self._crushing_force < math.inf and not self._crushed:
-                self._crushed = self._pad_force() > self._crushing_force
-            if cfg.float_away is not None and not self._touched:
-                self._touched = self._gripper_contact()  # a light knock may end within the step
+            if (self._crushing_force < math.inf and not self._crushed) or (cfg.float_away is not None
+                                                                            and not self._touched):
+                pad_force, touching = self._target_contacts()  # at 100 Hz: a knock may end within the step
+                self._crushed |= pad_force > self._crushing_force
+                self._touched |= touching
         # MuJoCo answers a diverging state (bad qacc) by resetting data, which rewinds the clock: catch it here.
         unstable = abs(data.time - expected_time) > 0.5 * TIMESTEP
         self._finger_setpoint = finger
@@ -425,29 +426,22 @@ class GraspLiftEnv(gym.Env):
         touching = {a + b - target for (a, b), dist in zip(geoms, dists) if dist < PAD_SENSE_GAP and target in (a, b)}
         return left in touching, right in touching
 
-    def _gripper_contact(self) -> bool:
-        """Whether any part of the gripper touches the target now, within TOUCH_GAP (checked at 100 Hz, so a knock
-        that lasts less than a check still counts)."""
+    def _target_contacts(self) -> tuple[float, bool]:
+        """(the larger of the two pads' normal forces on the target now, N, each summed over its contact points;
+        whether any part of the gripper is within TOUCH_GAP of the target)."""
         data, h = self.data, self.handles
         target, gripper = h.target_geom, set(h.gripper_geoms)
-        for i in range(data.ncon):
-            a, b = data.contact.geom[i]
-            if ((a == target and b in gripper) or (b == target and a in gripper)) and data.contact.dist[i] < TOUCH_GAP:
-                return True
-        return False
-
-    def _pad_force(self) -> float:
-        """The larger of the two pads' normal forces (N) on the target now, each summed over its contact points."""
-        data, h = self.data, self.handles
-        target, (left, right) = h.target_geom, h.finger_geoms
-        wrench, pads = np.zeros(6), {left: 0.0, right: 0.0}
+        wrench, pads, touching = np.zeros(6), dict.fromkeys(h.finger_geoms, 0.0), False
         for i in range(data.ncon):
             a, b = data.contact.geom[i]
             other = b if a == target else a if b == target else None
+            if other not in gripper:
+                continue
+            touching |= bool(data.contact.dist[i] < TOUCH_GAP)
             if other in pads:
                 mujoco.mj_contactForce(self.model, data, i, wrench)
                 pads[other] += float(wrench[0])
-        return max(pads.values())
+        return max(pads.values()), touching
 
     def _evaluate(self, unstable: bool = False) -> dict:
         """Compute the episode's state once per step; reward, termination and info all read it."""
@@ -480,7 +474,7 @@ class GraspLiftEnv(gym.Env):
             ):
                 self._was_lifted = True  # the gripper rose with (or after) the grasp: losing it now is a slip
             self._lost_streak = 0 if grasped else self._lost_streak + 1
-            self._touched |= left or right or (cfg.float_away is not None and self._gripper_contact())
+            self._touched |= left or right
             closed_empty = (not grasped) and gap < 0.5 * self._grasp_width
             if closed_empty:
                 low = tcp[2] if self._closed_empty_min_z is None else min(self._closed_empty_min_z, tcp[2])
