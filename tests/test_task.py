@@ -1024,30 +1024,36 @@ def test_unstable_step_reports_the_last_finite_observation(make_env):
 
 def test_the_oracle_pinches_a_flat_target_with_its_fingertips_on_the_table(tmp_path, make_env):
     """A coin-like box (1.1 cm tall once the importer scales it into the size limits): the oracle closes with its
-    fingertips at the table (a pinch from the surface) and lifts it; a training target keeps the tips TIP_CLEARANCE
-    above the table."""
+    fingertips at the table (a pinch from the surface) and lifts it. A box 2.2 cm tall, whose centre lies lower
+    than the tips may go with TIP_CLEARANCE, is closed on with the tips that far above the table."""
     from adaptgrasp.sim.scripted import FLAT_HEIGHT, TIP_CLEARANCE
 
-    path = tmp_path / "coin.stl"
-    trimesh.creation.box((0.05, 0.035, 0.008)).export(path)
-    env = make_env(snapshot=False, randomize_physics=False)
-    successes = 0
-    for seed in range(3):
+    def close_height(path, seed):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # "no uniform scale fits every size limit": it stays flat
             env.reset(seed=seed, options={"object": str(path)})
-        assert env.target.extents[2] < FLAT_HEIGHT
         controller = ScriptedController("fixed", ScriptedSettings(lift_speed=0.3))
         controller.reset(env)
         done, closed_at = False, None
         while not done:
             action = controller.act(env)
             if controller._phase == "close" and closed_at is None:
-                closed_at = float(env._setpoint[2])
+                closed_at = float(env._setpoint[2])  # the set-point the descent reached
             *_, terminated, truncated, info = env.step(action)
             done = terminated or truncated
-        assert closed_at == pytest.approx(TIP_BELOW_TCP, abs=0.003)  # the set-point the descent reached
-        successes += info["success"]
+        return closed_at, info["success"]
+
+    coin, low_box = tmp_path / "coin.stl", tmp_path / "low_box.stl"
+    trimesh.creation.box((0.05, 0.035, 0.008)).export(coin)
+    trimesh.creation.box((0.05, 0.05, 0.022)).export(low_box)
+    env = make_env(snapshot=False, randomize_physics=False)
+    successes = 0
+    for seed in range(3):
+        closed_at, success = close_height(coin, seed)
+        assert env.target.extents[2] < FLAT_HEIGHT
+        assert closed_at == pytest.approx(TIP_BELOW_TCP, abs=0.003)
+        successes += success
     assert successes >= 2
-    env.reset(seed=0, options={"object": "box/0"})
-    assert env.target.extents[2] >= FLAT_HEIGHT and TIP_CLEARANCE > 0
+    closed_at, _ = close_height(low_box, 0)
+    assert env.target.extents[2] >= FLAT_HEIGHT and env._rest_z < TIP_BELOW_TCP + TIP_CLEARANCE
+    assert closed_at == pytest.approx(TIP_BELOW_TCP + TIP_CLEARANCE, abs=0.002)
