@@ -106,7 +106,7 @@ TOUCH_GAP = 0.003
 FAILURES = ("slip", "insufficient_lift", "missed", "knocked_off", "no_grasp", "sim_unstable")
 SPACE_FAILURES = ("crushed", "floated_away")
 """Failure classes of the tasks whose targets break (`crush_strength` in e) or float (`TaskConfig.float_away`):
-- `crushed`: a pad pressed on the target harder than its crushing force (terminated);
+- `crushed`: a finger pressed on the target harder than its crushing force, checked at 100 Hz (terminated);
 - `floated_away`: touched by the gripper, not held, and moved `float_away` from where it rested (terminated)."""
 
 
