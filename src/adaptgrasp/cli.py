@@ -33,6 +33,8 @@ class Demo:
 class Scripted:
     """Roll out the scripted oracle; print the success rate, failure breakdown and the physics of failures."""
 
+    task: str = "adaptgrasp/GraspLift-v0"
+    """adaptgrasp/GraspLift-v0, or adaptgrasp/GraspLiftSpace-v0 (its controller: squeeze, lift and closing knobs)."""
     episodes: int = 100
     mode: Literal["fixed", "adaptive", "reactive"] = "fixed"
     """fixed: one lift speed; adaptive: lift speed from e, the target's mass and the gripper's force limit;
@@ -184,6 +186,9 @@ class GrammarFit:
     fusion_steps: int | None = None
     """Steps per fusion model (default: FitConfig's, 4,000)."""
     seed: int = 0
+    task: str = "adaptgrasp/GraspLift-v0"
+    """The task whose episodes the grammar is fit on (its context e): adaptgrasp/GraspLift-v0 or
+    adaptgrasp/GraspLiftSpace-v0; a latent policy needs a fit on its own task."""
 
 
 @dataclass
@@ -281,9 +286,10 @@ class Report:
 class Reproduce:
     """The main job: build what is missing (grammar artifacts), train every variant of a preset over its seeds, write
     the report; resumes where it stopped. Presets: smoke (every stage in minutes), default (latent_env and latent x 3
-    seeds at 300k steps on the recommended configuration), paper (the paper's budgets, one seed each)."""
+    seeds at 300k steps on the recommended configuration), space (latent_env, latent, state and state_blind x 3 seeds
+    at 300k on adaptgrasp/GraspLiftSpace-v0), paper (the paper's budgets, one seed each)."""
 
-    preset: Literal["smoke", "default", "paper"] = "default"
+    preset: Literal["smoke", "default", "space", "paper"] = "default"
     out: str | None = None
     """Root folder (default outputs/reproduce_<preset>): grammar/, runs/<variant>_seed<k>/, report/."""
     variants: tuple[str, ...] = ()
@@ -332,16 +338,21 @@ def _scripted(cmd: Scripted) -> int:
     from adaptgrasp.sim.scripted import (
         ScriptedController,
         ScriptedSettings,
+        SpaceController,
         run_episodes,
     )
     from adaptgrasp.sim.task import GraspLiftEnv
+    from adaptgrasp.sim.tasks import task_config
 
     if cmd.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {cmd.episodes}")
+    base = task_config(cmd.task, "--task")
     forced = _parse_physics(cmd.physics)
     phys.check_params(phys.NOMINAL.replace(**forced))  # names and values, before any episode runs
-    controller = ScriptedController(cmd.mode, ScriptedSettings(lift_speed=cmd.lift_speed))
+    kind = SpaceController if base.squeeze_action else ScriptedController
+    controller = kind(cmd.mode, ScriptedSettings(lift_speed=cmd.lift_speed))
     env = GraspLiftEnv(
+        base,
         snapshot=False,
         randomize_physics=not cmd.nominal,
         object_families=tuple(cmd.families) or TRAIN_FAMILIES,
@@ -353,7 +364,7 @@ def _scripted(cmd: Scripted) -> int:
     summary = summarize(records)
     failed = [{k: r[k] for k in ("seed", "failure", "object_id", "gripper_id", "physics", "lift_speed")}
               for r in records if not r["success"]]
-    result = {"mode": cmd.mode, "lift_speed": None if cmd.mode == "adaptive" else cmd.lift_speed,
+    result = {"task": cmd.task, "mode": cmd.mode, "lift_speed": None if cmd.mode == "adaptive" else cmd.lift_speed,
               "physics": "nominal" if cmd.nominal else "randomized", "forced_physics": forced, **summary,
               "failed_episodes": failed}
     if cmd.json:
@@ -440,8 +451,8 @@ def _grammar(cmd: Grammar) -> int:
 
     o = cmd.options
     steps = {k: v for k, v in (("target_steps", o.target_steps), ("fusion_steps", o.fusion_steps)) if v is not None}
-    config = FitConfig(data=DatasetConfig(episodes=o.episodes, held_out_episodes=o.held_out_episodes, seed=o.seed),
-                       seed=o.seed, **steps)
+    config = FitConfig(data=DatasetConfig(episodes=o.episodes, held_out_episodes=o.held_out_episodes, seed=o.seed,
+                                          task=o.task), seed=o.seed, **steps)
     metrics = fit(o.out, config)
     for name, m in metrics["targets"].items():
         print(f"{name:<26} held-out IoU {m['held_out_iou']:.3f}")

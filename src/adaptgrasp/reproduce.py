@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from adaptgrasp.files import write_json
-from adaptgrasp.learning.config import VARIANTS, TrainConfig
+from adaptgrasp.learning.config import VARIANTS, TaskOptions, TrainConfig
 
 
 @dataclass(frozen=True)
@@ -33,6 +33,8 @@ class Preset:
     description: str
     log_every: int = 1000
     """The report's logging interval in steps (the paper's tables and figures: 1000)."""
+    task: str = "adaptgrasp/GraspLift-v0"
+    """The task every run trains on and the grammar is fit on (`adaptgrasp.sim.tasks.TASK_IDS`)."""
 
 
 PRESETS = {
@@ -55,6 +57,13 @@ PRESETS = {
                     "300k steps each (--variants visual adds the one-shot visual variant, whose CNN makes each "
                     "update several times dearer)",
     ),
+    "space": Preset(
+        variants=("latent_env", "latent", "state", "state_blind"), seeds=(0, 1, 2),
+        steps={v: 300_000 for v in VARIANTS},
+        train={}, grammar={}, task="adaptgrasp/GraspLiftSpace-v0",
+        description="the paper's claim on the space family (Earth to near-microgravity, where knowing e decides the "
+                    "grasp): latent_env, latent and the privileged state with and without e, 3 seeds x 300k steps",
+    ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
         steps={"latent_env": 10_000_000, "latent": 6_000_000, "visual": 10_000_000, "state": 10_000_000},
@@ -64,14 +73,12 @@ PRESETS = {
 }
 
 
-def _fit_config(overrides: dict | None):
+def _fit_config(overrides: dict | None, task: str):
     from adaptgrasp.grammar.dataset import DatasetConfig
     from adaptgrasp.grammar.train import FitConfig
 
-    if overrides is None:
-        return FitConfig()
-    overrides = dict(overrides)
-    data = DatasetConfig(**overrides.pop("data", {}))
+    overrides = dict(overrides or {})
+    data = DatasetConfig(**{**overrides.pop("data", {}), "task": task})
     return FitConfig(data=data, **overrides)
 
 
@@ -93,9 +100,9 @@ def plan(preset: str, out=None, variants=None, seeds=None) -> dict:
     for variant in variants:
         for seed in seeds:
             config = TrainConfig(variant=variant, seed=seed, total_steps=p.steps[variant], grammar=str(grammar),
-                                 **p.train)
+                                 task=TaskOptions(id=p.task), **p.train)
             runs.append((root / "runs" / f"{variant}_seed{seed}", config))
-    return {"root": root, "grammar": grammar, "fit": _fit_config(p.grammar), "runs": runs}
+    return {"root": root, "grammar": grammar, "fit": _fit_config(p.grammar, p.task), "runs": runs}
 
 
 def _check_saved_runs(runs, preset: str) -> None:

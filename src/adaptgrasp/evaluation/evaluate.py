@@ -32,7 +32,7 @@ import numpy as np
 
 from adaptgrasp.files import write_atomic, write_json
 from adaptgrasp.metrics import bootstrap_ci
-from adaptgrasp.sim.physics import PARAM_NAMES
+from adaptgrasp.sim.physics import ALL_NAMES
 
 OBJECT_SETS = ("train", "held_out_seeds", "held_out_families", "flat_thin")
 GRIPPER_SETS = ("train", "held_out")
@@ -50,8 +50,8 @@ def _parse_value(name: str, text: str) -> float:
 
 
 def _check_name(name: str, what: str) -> str:
-    if name not in PARAM_NAMES:
-        raise ValueError(f"{what}: unknown physics parameter {name!r}; accepted names {list(PARAM_NAMES)}")
+    if name not in ALL_NAMES:
+        raise ValueError(f"{what}: unknown physics parameter {name!r}; accepted names {list(ALL_NAMES)}")
     return name
 
 
@@ -386,9 +386,9 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
         records = run_episodes(policy, env, spec, progress)
         oracle = None
         if spec.oracle:  # the same episodes, the same runner: the e-aware scripted oracle
-            from adaptgrasp.sim.scripted import Oracle, ScriptedController
+            from adaptgrasp.sim.scripted import Oracle, aware_controller
 
-            oracle = run_episodes(Oracle(ScriptedController("adaptive")), env, spec, progress, desc="oracle")
+            oracle = run_episodes(Oracle(aware_controller(env.unwrapped.config)), env, spec, progress, desc="oracle")
     finally:
         env.close()
     summary = {"run": str(run), "variant": config.variant, "label": config.label, "seed": config.seed,

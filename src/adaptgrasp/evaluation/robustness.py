@@ -24,7 +24,7 @@ from adaptgrasp.evaluation.evaluate import EvalSpec, read_records, shape_table
 from adaptgrasp.files import write_atomic, write_json
 from adaptgrasp.learning.config import TrainConfig, label_rank
 from adaptgrasp.metrics import bootstrap_ci
-from adaptgrasp.sim.physics import PARAM_NAMES
+from adaptgrasp.sim.physics import ALL_NAMES
 
 FAILURE_PARAMETERS = ("mu_obj", "mass_scale", "gravity_z", "damping_lin")
 """The physics the paper's failure modes are about (friction, effective mass, gravity, damping)."""
@@ -74,8 +74,8 @@ def _spec_key(spec: dict) -> str:
 
 def failure_modes(records: list[dict], parameter: str, bins: int = 4) -> list[dict]:
     """Outcome rates in `bins` equal-count bins of one physics parameter (fewer when values repeat)."""
-    if parameter not in PARAM_NAMES:
-        raise ValueError(f"parameter {parameter!r}: accepted {list(PARAM_NAMES)}")
+    if parameter not in ALL_NAMES:
+        raise ValueError(f"parameter {parameter!r}: accepted {list(ALL_NAMES)}")
     if not records:
         return []
     values = np.array([r["physics"][parameter] for r in records])

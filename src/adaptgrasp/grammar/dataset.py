@@ -50,8 +50,14 @@ class DatasetConfig:
     """Gripper start yaw range +-start_yaw, so the orientation q carries information."""
     seed: int = 0
     shard_size: int = 500
+    task: str = "adaptgrasp/GraspLift-v0"
+    """The task whose episodes are drawn (`adaptgrasp.sim.tasks.TASK_IDS`); its context e is what the fusion model
+    with e reads, so a latent policy on a task needs a grammar fit on that task."""
 
     def __post_init__(self):
+        from adaptgrasp.sim.tasks import task_config
+
+        task_config(self.task, "dataset.task")
         require_ints("dataset", self, dict.fromkeys(("episodes", "held_out_episodes", "shard_size"), 1))
         if self.fill not in ("none", "down", "hull"):
             raise ValueError(f"dataset.fill must be 'none', 'down' or 'hull', got {self.fill!r}")
@@ -59,7 +65,10 @@ class DatasetConfig:
             raise ValueError(f"dataset.start_yaw must lie in [0, pi], got {self.start_yaw}")
 
     def to_dict(self) -> dict:
-        return {**dataclasses.asdict(self), "format_version": FORMAT_VERSION}
+        d = dataclasses.asdict(self)
+        if d["task"] == DatasetConfig.task:  # GraspLift-v0's sets were written before the field: they stay valid
+            del d["task"]
+        return {**d, "format_version": FORMAT_VERSION}
 
 
 def split_env_kwargs(split: str, config: DatasetConfig) -> dict:
@@ -118,6 +127,7 @@ def build_split(out_dir, split: str, config: DatasetConfig = DatasetConfig(), pr
     from tqdm import tqdm
 
     from adaptgrasp.sim.task import GraspLiftEnv
+    from adaptgrasp.sim.tasks import task_config
 
     env_kwargs = split_env_kwargs(split, config)  # validates the split name before anything is written
     n = config.episodes if split == "train" else config.held_out_episodes
@@ -127,7 +137,7 @@ def build_split(out_dir, split: str, config: DatasetConfig = DatasetConfig(), pr
     if existing is not None:
         return existing
 
-    env = GraspLiftEnv(**env_kwargs)
+    env = GraspLiftEnv(task_config(config.task), **env_kwargs)
     shards, skipped, episode = [], 0, 0
     base = _split_seed(split, config)
     bar = tqdm(total=n, disable=not progress, desc=f"dataset[{split}]", unit="sample")

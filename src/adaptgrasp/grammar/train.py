@@ -86,7 +86,9 @@ class FitConfig:
             raise ValueError(f"fit.lambda_q and fit.lambda_E must be >= 0, got {self.lambda_q!r}, {self.lambda_E!r}")
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        d["data"] = {k: v for k, v in self.data.to_dict().items() if k != "format_version"}  # as fits before it
+        return d
 
 
 def _save_atomic(obj, path: Path) -> None:
@@ -347,7 +349,8 @@ def fit(out_dir, config: FitConfig = FitConfig(), progress: bool = True) -> dict
     for variant, inject in (("latent_env", True), ("latent", False)):
         # Without e in its input the latent-only model could only guess e from shape and gripper; weighting that
         # guess (lambda_E) just spends the shared decoder on noise (q error 3.9 vs 1.0 degrees), so it is off there.
-        fusion = FusionAutoencoder(FusionConfig(d_T=d_T, d_G=config.gripper_latent, inject_env=inject,
+        fusion = FusionAutoencoder(FusionConfig(d_T=d_T, d_G=config.gripper_latent, d_e=fusion_train["e"].shape[1],
+                                                inject_env=inject,
                                                 lambda_q=config.lambda_q, lambda_E=config.lambda_E if inject else 0.0))
         fm = _train_fusion(run, f"fusion_{variant}", fusion, fusion_train, fusion_held, config)
         fusion_traces[variant] = fm["I_nce"]

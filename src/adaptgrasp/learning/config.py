@@ -12,9 +12,10 @@ from typing import Literal
 from adaptgrasp.checks import require_ints
 from adaptgrasp.sim import rewards
 
-VARIANTS = ("latent", "latent_env", "visual", "state")
-"""Observation variants (paper Sec. 7.1, plus the privileged `state` reference); see learning.variants."""
-VARIANT_ORDER = ("latent_env", "latent", "visual", "state")
+VARIANTS = ("latent", "latent_env", "visual", "state", "state_blind")
+"""Observation variants (paper Sec. 7.1, plus the privileged `state` reference and `state_blind`, the same without
+e); see learning.variants."""
+VARIANT_ORDER = ("latent_env", "latent", "visual", "state", "state_blind")
 """The order of variants in reports: latent_env first, so paired differences read "latent_env - latent"."""
 E_SCALE = 0.25
 """latent_env's default factor on e at the networks' input (TrainConfig.e_scale)."""
@@ -30,11 +31,13 @@ def label_rank(label: str) -> tuple:
 
 @dataclass(frozen=True)
 class TaskOptions:
-    """Restrictions of the training task, for small problems and tests. Left unset, the task is GraspLift-v0
-    exactly as `gym.make("adaptgrasp/GraspLift-v0")` gives it."""
+    """The training task, and restrictions of it for small problems and tests; left unset, the task is exactly
+    what `gym.make(id)` gives."""
 
+    id: str = "adaptgrasp/GraspLift-v0"
+    """The task's Gymnasium id: the paper's GraspLift-v0 or GraspLiftSpace-v0 (`sim.space`)."""
     randomize_physics: bool = True
-    """Draw physics per episode from the paper's ranges (False: nominal physics)."""
+    """Draw physics per episode from the task's ranges (False: nominal physics)."""
     object_ids: tuple[str, ...] = ()
     """Only these targets ('family/seed'); empty: the task's training pool."""
     gripper_ids: tuple[int, ...] = ()
@@ -63,8 +66,8 @@ class TrainConfig:
     settings (8 environments, 0.5 updates per environment step, tau 0.01), annealed learning rate and entropy
     targets, and the benchmark's reward terms."""
 
-    variant: Literal["latent", "latent_env", "visual", "state"] = "latent_env"
-    """Observation variant: latent [z_0||p_t], latent_env [z_0||p_t||e], visual (snapshot CNN), state (privileged)."""
+    variant: Literal["latent", "latent_env", "visual", "state", "state_blind"] = "latent_env"
+    """latent [z_0||p_t], latent_env [z_0||p_t||e], visual (CNN), state (privileged), state_blind (no e)."""
     seed: int = 0
     total_steps: int = 300_000
     """Environment steps (summed over the environments)."""
@@ -81,7 +84,7 @@ class TrainConfig:
     learning_starts: int = 1_000
     """Environment steps before the first update (the oracle episodes are in the buffer already)."""
     demo_episodes: int = 200
-    """Scripted-oracle episodes (half with action noise) in the replay buffer before learning; 0: plain SAC."""
+    """The task's oracle episodes (half noisy) put in the replay buffer first; 0: plain SAC."""
     gamma: float = rewards.DEFAULT_DISCOUNT
     """Discount; the success fill of the reward is discounted by it too."""
     tau: float = 0.01
@@ -143,6 +146,9 @@ class TrainConfig:
             raise ValueError(f"train.visual.snapshot_group must lie in [1, 64] and divide train.batch_size = "
                              f"{self.batch_size}, got {v.snapshot_group}")
         t = self.task
+        from adaptgrasp.sim.tasks import task_config
+
+        task_config(t.id, "train.task.id")
         for name in ("object_region", "tcp_start_xy"):
             value = getattr(t, name)
             if value is not None and not (isinstance(value, (int, float)) and 0 <= value <= 0.2):
@@ -162,14 +168,15 @@ class TrainConfig:
 
     def task_config(self):
         """The task this run trains on, before the variant's needs (`learning.variants.variant_task_config`): with
-        default options, exactly `gym.make("adaptgrasp/GraspLift-v0")`'s."""
-        from adaptgrasp.sim.config import TaskConfig
+        default options, exactly `gym.make(task.id)`'s."""
+        from adaptgrasp.sim.tasks import task_config
 
         t = self.task
         placement = {name: getattr(t, name) for name in ("object_region", "tcp_start_xy")
                      if getattr(t, name) is not None}
-        return TaskConfig(randomize_physics=t.randomize_physics, object_ids=t.object_ids, gripper_ids=t.gripper_ids,
-                          reward_weights=self.reward, fill_discount=self.gamma, **placement)
+        return task_config(t.id).replace(randomize_physics=t.randomize_physics, object_ids=t.object_ids,
+                                         gripper_ids=t.gripper_ids, reward_weights=self.reward,
+                                         fill_discount=self.gamma, **placement)
 
     @property
     def label(self) -> str:

@@ -1,6 +1,6 @@
 """Scripted-oracle episodes seen through an observation variant, for seeding SAC's replay buffer.
 
-The oracle (`adaptgrasp.sim.scripted`, adaptive mode) acts on privileged state; the policy only ever sees the
+The task's e-aware oracle (`adaptgrasp.sim.scripted.aware_controller`) acts on privileged state; the policy only ever sees the
 variant's observation of those transitions. Every other episode gets Gaussian action noise, so the buffer also holds
 near-misses and failures (the critic needs to see what not to do). A run that uses them says so in its config
 (`TrainConfig.demo_episodes`) and in the report.
@@ -34,14 +34,16 @@ def scripted_transitions(env, episodes: int, seed: int, progress: bool = False) 
 
 
 class _NoisyOracle:
-    """The adaptive oracle, its actions (float32) with Gaussian noise of std `noise` (0: none) from `rng`."""
+    """The task's e-aware oracle, its actions (float32) with Gaussian noise of std `noise` (0: none) from `rng`."""
 
     def __init__(self, rng: np.random.Generator, noise: float):
-        from adaptgrasp.sim.scripted import Oracle, ScriptedController
-
-        self.oracle, self.rng, self.noise = Oracle(ScriptedController("adaptive")), rng, noise
+        self.oracle, self.rng, self.noise = None, rng, noise
 
     def start(self, env, obs=None, info=None) -> None:
+        from adaptgrasp.sim.scripted import Oracle, aware_controller
+
+        if self.oracle is None:
+            self.oracle = Oracle(aware_controller(env.unwrapped.config))
         self.oracle.start(env)
 
     def act(self, obs) -> np.ndarray:

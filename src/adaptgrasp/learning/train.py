@@ -126,9 +126,8 @@ def build_model(config: TrainConfig, env):
         extra.update(image_shift=config.visual.image_shift, snapshot_group=config.visual.snapshot_group)
     elif config.input_e_scale != 1.0:
         from adaptgrasp.learning.context import ScaledContext
-        from adaptgrasp.sim.physics import PARAM_NAMES
 
-        e_block = {"e_dims": len(PARAM_NAMES), "e_scale": config.input_e_scale}
+        e_block = {"e_dims": len(config.task_config().normalization_ranges.names), "e_scale": config.input_e_scale}
         if config.variant == "state":
             from adaptgrasp.learning.variants import StateObservation
 

@@ -2,13 +2,14 @@
 
 - `latent`     (32 + d_p): [z_0 || p_t], z_0 from the frozen grammar encoder whose fusion model never saw e
   (Eq. obs_latent);
-- `latent_env` (32 + d_p + 8): [z_0 || p_t || e], z_0 from the encoder trained with e injected (Eq. obs_latent_env);
+- `latent_env` (32 + d_p + d_e, d_e = 8 on GraspLift-v0): [z_0 || p_t || e], z_0 from the encoder trained with e injected (Eq. obs_latent_env);
 - `visual`:    {"image": the first RGB-D snapshot, uint8 (4, S, S), "p": p_t} (Eq. obs_visual); the CNN that turns
   the image into v_0 lives in the policy (`adaptgrasp.learning.visual`) and is trained through the RL losses;
 - `state`      (30, 33 with the set-point error): the privileged reference, [object - TCP || object orientation (4)
   || object extents (3) || nominal mass || gripper parameters (6) || e || finger gap, TCP height (|| set-point error)
   || object - TCP velocity (3, per control step)], lengths in decimetres like p_t: what the latent code should
-  ideally carry.
+  ideally carry (a task with more entries of e adds them);
+- `state_blind` (22, 25): the same without e (a perfect state estimate, no context).
 
 p_t is the only part of every vector that the variant lets change within an episode: the object - TCP displacement
 and the task's proprioception (d_p = 8 by default: 40 / 48-D), the finger gap and the TCP height (the "joint
@@ -77,6 +78,10 @@ class LatentObservation(gym.Wrapper):
 
     def __init__(self, env: GraspLiftEnv, encoder, with_env: bool):
         super().__init__(env)
+        n_e, d_e = env.observation_space["e"].shape[0], encoder.fusion.config.d_e
+        if n_e != d_e:
+            raise ValueError(f"the grammar encoder reads a context e of {d_e} entries and this task's has {n_e}: fit "
+                             f"the grammar on the task (`adaptgrasp grammar fit --task ...`) and pass its folder")
         self.encoder, self.with_env = encoder.freeze(), with_env
         d = encoder.d_z0 + _p_size(env) + (env.observation_space["e"].shape[0] if with_env else 0)
         self.observation_space = spaces.Box(-np.inf, np.inf, (d,), dtype=np.float32)
@@ -144,18 +149,22 @@ class VisualObservation(gym.Wrapper):
 
 
 class StateObservation(gym.Wrapper):
-    """The privileged reference vector (see the module docstring), read from the simulator."""
+    """The privileged reference vector (see the module docstring), read from the simulator; with_env=False leaves
+    e out (`state_blind`: what a perfect state estimate gives a robot that is not told the context)."""
 
-    SIZE = 3 + 4 + 3 + 1 + 6 + 8 + 2 + 3
-    """With TaskConfig.setpoint_error, 3 more (the tracking error, in proprio)."""
     E_START = 3 + 4 + 3 + 1 + 6
-    """Where e's 8 entries start (TrainConfig.e_scale scales them there)."""
+    """Where e's entries start (TrainConfig.e_scale scales them there)."""
+    SIZE = E_START + 8 + 2 + 3
+    """With GraspLift-v0's 8 entries of e; a task with more adds them, and TaskConfig.setpoint_error 3 more (the
+    tracking error, in proprio)."""
 
-    def __init__(self, env: GraspLiftEnv):
+    def __init__(self, env: GraspLiftEnv, with_env: bool = True):
         super().__init__(env)
         if not env.unwrapped.config.proprioception:
             raise ValueError("the state variant needs TaskConfig.proprioception=True")
-        size = self.SIZE + (3 if env.unwrapped.config.setpoint_error else 0)
+        self.with_env = with_env
+        n_e = env.observation_space["e"].shape[0] if with_env else 0
+        size = self.SIZE - 8 + n_e + (3 if env.unwrapped.config.setpoint_error else 0)
         self.observation_space = spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
         self._static = None
         self._previous_p = None
@@ -171,7 +180,8 @@ class StateObservation(gym.Wrapper):
         p_t = execution_state(obs)
         velocity = p_t[:3] - self._previous_p
         self._previous_p = p_t[:3].copy()
-        return np.concatenate([p_t[:3], quat, self._static, obs["e"], p_t[3:], velocity]).astype(np.float32)
+        e = obs["e"] if self.with_env else []
+        return np.concatenate([p_t[:3], quat, self._static, e, p_t[3:], velocity]).astype(np.float32)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -249,7 +259,7 @@ def variant_task_config(variant: str, config: TaskConfig | None = None) -> TaskC
     snapshot; the others render the snapshot and keep the config's proprioception (it decides d_p)."""
     config = config or TaskConfig()
     _check_variant(variant)
-    if variant == "state":
+    if variant in ("state", "state_blind"):
         return config.replace(proprioception=True, snapshot=False)
     return config.replace(snapshot=True)
 
@@ -268,8 +278,8 @@ def make_variant_env(variant: str, task: TaskConfig | None = None, grammar_dir: 
     env = GraspLiftEnv(variant_task_config(variant, task))
     if inner is not None:
         env = inner(env)
-    if variant == "state":
-        return StateObservation(env)
+    if variant in ("state", "state_blind"):
+        return StateObservation(env, with_env=variant == "state")
     if variant == "visual":
         return VisualObservation(env, image_size)
     if grammar_dir is None:

@@ -303,3 +303,9 @@ class SpaceController(ScriptedController):
             if tcp_rise > 1e-4 and object_z - self._heights[0] < REACTIVE_LAG * tcp_rise:
                 self._squeeze = min(self._squeeze * 2.0, 30.0)
         self._heights = (object_z, tcp_z)
+
+
+def aware_controller(config) -> ScriptedController:
+    """The e-aware oracle of a task (a TaskConfig): the space family's when the squeeze is an action, else
+    GraspLift-v0's adaptive controller."""
+    return SpaceController("adaptive") if config.squeeze_action else ScriptedController("adaptive")

@@ -1,0 +1,19 @@
+"""The registered tasks by Gymnasium id, as the TaskConfig each one's `gym.make` gives (what `--task` accepts)."""
+
+from __future__ import annotations
+
+from adaptgrasp.sim.config import TaskConfig
+from adaptgrasp.sim.space import SPACE_TASK
+from adaptgrasp.sim.space import TASK_ID as SPACE
+
+GRASPLIFT = "adaptgrasp/GraspLift-v0"
+TASK_IDS = (GRASPLIFT, SPACE)
+
+
+def task_config(task_id: str, field: str = "task") -> TaskConfig:
+    """The TaskConfig of a registered task; `field` names the option in the error for an unknown id."""
+    if task_id == GRASPLIFT:
+        return TaskConfig()
+    if task_id == SPACE:
+        return SPACE_TASK
+    raise ValueError(f"{field} must be one of {list(TASK_IDS)}, got {task_id!r}")
