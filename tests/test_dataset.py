@@ -76,3 +76,18 @@ def test_bad_config_and_missing_split_are_reported(tmp_path):
     with pytest.raises(ValueError, match="split must be one of"):
         build_split(tmp_path, "validation", CONFIG, progress=False)
     assert not (tmp_path / "validation").exists()
+
+
+def test_a_dataset_of_other_families_trains_on_them_and_holds_out_their_unseen_seeds():
+    from adaptgrasp.grammar.dataset import split_env_kwargs
+    from adaptgrasp.sim.objects import EVERYDAY_FAMILIES, FLAT_THIN_FAMILIES, HELD_OUT_FAMILIES, TRAIN_FAMILIES
+
+    everyday = DatasetConfig(families=EVERYDAY_FAMILIES)
+    assert split_env_kwargs("train", everyday)["object_families"] == EVERYDAY_FAMILIES
+    held = split_env_kwargs("held_out_objects", everyday)["object_families"]
+    assert set(held) == set(EVERYDAY_FAMILIES) | set(HELD_OUT_FAMILIES)
+    default = split_env_kwargs("held_out_objects", DatasetConfig())["object_families"]
+    assert set(default) == set(TRAIN_FAMILIES) | set(HELD_OUT_FAMILIES) and not set(default) & set(FLAT_THIN_FAMILIES)
+    assert "families" not in DatasetConfig().to_dict() and everyday.to_dict()["families"] == EVERYDAY_FAMILIES
+    with pytest.raises(ValueError, match="dataset.families"):
+        DatasetConfig(families=("cube",))

@@ -10,6 +10,7 @@ from adaptgrasp.grammar.dataset import DatasetConfig
 from adaptgrasp.grammar.encoder import GrammarEncoder
 from adaptgrasp.grammar.train import FitConfig, exposed_faces, fit
 from adaptgrasp.grammar.voxels import VoxelGrid
+from adaptgrasp.sim.objects import FAMILIES
 from adaptgrasp.sim.task import GraspLiftEnv
 
 TINY = FitConfig(
@@ -34,6 +35,9 @@ def test_fit_writes_artifacts_metrics_and_figures(fitted):
     # targets occupy), on the same data
     for name, t in metrics["targets"].items():
         assert t["held_out_iou"] > t["mean_shape_iou"] > 0.2, name
+        by_family = t["held_out_iou_by_family"]  # each held-out family's mean, which the overall one averages
+        assert set(by_family) <= set(FAMILIES) and min(by_family.values()) <= t["held_out_iou"] + 1e-4
+        assert max(by_family.values()) >= t["held_out_iou"] - 1e-4
     assert set(metrics["fusion"]) == {"latent_env", "latent"}
     for variant, m in metrics["fusion"].items():  # scored on the held-out objects and on the unseen-gripper split
         for scores in (m, m["held_out_grippers"]):

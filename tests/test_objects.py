@@ -14,7 +14,9 @@ from adaptgrasp.sim import objects
 from adaptgrasp.sim.objects import (
     FAMILIES,
     FAMILY_LIMITS,
+    EVERYDAY_FAMILIES,
     FLAT_THIN_FAMILIES,
+    SMALL_IRREGULAR_FAMILIES,
     HELD_OUT_FAMILIES,
     TRAIN_FAMILIES,
     SizeLimits,
@@ -95,9 +97,11 @@ def assert_within(target: Target, limits: SizeLimits) -> None:
 
 def test_family_split() -> None:
     assert not set(HELD_OUT_FAMILIES) & set(TRAIN_FAMILIES)
-    assert not set(FLAT_THIN_FAMILIES) & set(TRAIN_FAMILIES + HELD_OUT_FAMILIES)
-    assert set(HELD_OUT_FAMILIES) | set(TRAIN_FAMILIES) | set(FLAT_THIN_FAMILIES) == set(FAMILIES)
-    assert len(set(FAMILIES)) == len(FAMILIES) == 11
+    extra = FLAT_THIN_FAMILIES + SMALL_IRREGULAR_FAMILIES
+    assert not set(extra) & set(TRAIN_FAMILIES + HELD_OUT_FAMILIES)
+    assert set(HELD_OUT_FAMILIES) | set(TRAIN_FAMILIES) | set(extra) == set(FAMILIES)
+    assert EVERYDAY_FAMILIES == TRAIN_FAMILIES[:6] + extra  # every family but the held-out ones, in FAMILIES order
+    assert len(set(FAMILIES)) == len(FAMILIES) == 13
     assert HELD_OUT_FAMILIES == ("hex_prism", "superquadric")
     assert TRAIN_FAMILIES == ("box", "cylinder", "ellipsoid", "capsule", "tri_prism", "morphed_cube")
 
@@ -422,4 +426,25 @@ def test_flat_and_thin_families_are_flatter_and_thinner_than_the_default_limits_
         env = GraspLiftEnv(snapshot=False, object_families=(family,))
         records = run_episodes(env, Oracle(ScriptedController("adaptive")), range(8))
         assert sum(r["success"] for r in records) >= 7, family
+        env.close()
+
+
+def test_small_and_blob_families_are_small_and_lumpy_and_graspable() -> None:
+    from adaptgrasp.sim.episodes import run_episodes
+    from adaptgrasp.sim.scripted import Oracle, ScriptedController
+    from adaptgrasp.sim.task import GraspLiftEnv
+
+    small = [make_target("small", s) for s in range(30)]
+    assert max(max(t.extents) for t in small) <= 0.03 + TOL  # everything under 3 cm, below the default 3 cm height
+    kinds = {"radius": "cylinder", "semi_axis_x": "ellipsoid", "length": "box"}
+    assert {next(kinds[k] for k in kinds if k in t.params) for t in small} == {"box", "cylinder", "ellipsoid"}
+    blobs = [make_target("blob", s) for s in range(30)]
+    for t in blobs:  # a hull of 2-4 lobes: many vertices, and a flat bottom face to rest on
+        assert len(t.vertices) > 20
+        bottom = t.vertices[np.isclose(t.vertices[:, 2], t.vertices[:, 2].min(), atol=1e-6)]
+        assert len(bottom) >= 3
+    for family in SMALL_IRREGULAR_FAMILIES:  # the e-aware oracle lifts them (200 randomized episodes: 1.00, 0.96)
+        env = GraspLiftEnv(snapshot=False, object_families=(family,))
+        records = run_episodes(env, Oracle(ScriptedController("adaptive")), range(20))
+        assert sum(r["success"] for r in records) >= 18, family
         env.close()

@@ -87,3 +87,12 @@ def test_a_run_saved_under_other_settings_is_refused_before_any_work(tmp_path):
     _check_saved_runs(plan("default", out)["runs"], "default")
 
 
+
+
+def test_the_everyday_preset_trains_and_fits_on_the_everyday_families(tmp_path):
+    from adaptgrasp.sim.objects import EVERYDAY_FAMILIES
+
+    work = plan("everyday", tmp_path)
+    assert work["fit"].data.families == EVERYDAY_FAMILIES
+    assert all(c.task_config().object_families == EVERYDAY_FAMILIES for _, c in work["runs"])
+    assert [c.variant for _, c in work["runs"]] == ["latent_env"] * 3 + ["latent"] * 3

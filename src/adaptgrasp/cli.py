@@ -189,6 +189,8 @@ class GrammarFit:
     task: str = "adaptgrasp/GraspLift-v0"
     """The task whose episodes the grammar is fit on (its context e): adaptgrasp/GraspLift-v0 or
     adaptgrasp/GraspLiftSpace-v0; a latent policy needs a fit on its own task."""
+    families: tuple[str, ...] = ()
+    """Target families of the training samples (default: the task's training families)."""
 
 
 @dataclass
@@ -201,16 +203,16 @@ class Grammar:
 
 @dataclass
 class Train:
-    """Soft Actor-Critic on one observation variant, on the recommended configuration unless told otherwise: progress
-    bar, TensorBoard (SB3 scalar names + eval/*), episodes.csv, atomic checkpoints with the replay buffer, --resume."""
+    """Soft Actor-Critic on one observation variant, the recommended configuration unless told otherwise: TensorBoard,
+    episodes.csv, atomic checkpoints with the replay buffer, --resume."""
 
     out: str
     """Run folder (a new one; an existing run is continued only with --resume)."""
     config: Annotated[TrainConfig, tyro.conf.arg(name="")] = field(default_factory=TrainConfig)
     resume: bool = False
-    """Continue the run in --out from its latest checkpoint (same options required; --total-steps may grow)."""
+    """Continue --out from its latest checkpoint (same options; --total-steps may grow)."""
     threads: int = 2
-    """Torch threads of the learner: 2 uses both cores of a 2-core machine; 1 when two runs share them."""
+    """Torch threads of the learner (1 when two runs share 2 cores)."""
 
 
 @dataclass
@@ -287,9 +289,10 @@ class Reproduce:
     """The main job: build what is missing (grammar artifacts), train every variant of a preset over its seeds, write
     the report; resumes where it stopped. Presets: smoke (every stage in minutes), default (latent_env and latent x 3
     seeds at 300k steps on the recommended configuration), space (latent_env, latent, state and state_blind x 3 seeds
-    at 300k on adaptgrasp/GraspLiftSpace-v0), paper (the paper's budgets, one seed each)."""
+    at 300k on adaptgrasp/GraspLiftSpace-v0), everyday (default's runs on flat, thin, small and irregular shapes
+    too), paper (the paper's budgets, one seed each)."""
 
-    preset: Literal["smoke", "default", "space", "paper"] = "default"
+    preset: Literal["smoke", "default", "space", "everyday", "paper"] = "default"
     out: str | None = None
     """Root folder (default outputs/reproduce_<preset>): grammar/, runs/<variant>_seed<k>/, report/."""
     variants: tuple[str, ...] = ()
@@ -452,7 +455,7 @@ def _grammar(cmd: Grammar) -> int:
     o = cmd.options
     steps = {k: v for k, v in (("target_steps", o.target_steps), ("fusion_steps", o.fusion_steps)) if v is not None}
     config = FitConfig(data=DatasetConfig(episodes=o.episodes, held_out_episodes=o.held_out_episodes, seed=o.seed,
-                                          task=o.task), seed=o.seed, **steps)
+                                          task=o.task, families=o.families), seed=o.seed, **steps)
     metrics = fit(o.out, config)
     for name, m in metrics["targets"].items():
         print(f"{name:<26} held-out IoU {m['held_out_iou']:.3f}")

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from adaptgrasp.files import write_json
 from adaptgrasp.learning.config import VARIANTS, TaskOptions, TrainConfig
+from adaptgrasp.sim.objects import EVERYDAY_FAMILIES
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,8 @@ class Preset:
     """The report's logging interval in steps (the paper's tables and figures: 1000)."""
     task: str = "adaptgrasp/GraspLift-v0"
     """The task every run trains on and the grammar is fit on (`adaptgrasp.sim.tasks.TASK_IDS`)."""
+    families: tuple[str, ...] = ()
+    """The target families of training and of the grammar's training samples (empty: the task's)."""
 
 
 PRESETS = {
@@ -64,6 +67,13 @@ PRESETS = {
         description="the paper's claim on the space family (Earth to near-microgravity, where knowing e decides the "
                     "grasp): latent_env, latent and the privileged state with and without e, 3 seeds x 300k steps",
     ),
+    "everyday": Preset(
+        variants=("latent_env", "latent"), seeds=(0, 1, 2),
+        steps={v: 300_000 for v in VARIANTS},
+        train={}, grammar={}, families=EVERYDAY_FAMILIES,
+        description="the default comparison on the shapes people grasp: the training families with flat, thin, small "
+                    "and irregular ones (sim.objects.EVERYDAY_FAMILIES), grammar refit on them; for third-party sets",
+    ),
     "paper": Preset(
         variants=("latent_env", "latent", "visual"), seeds=(0,),
         steps={"latent_env": 10_000_000, "latent": 6_000_000, "visual": 10_000_000, "state": 10_000_000},
@@ -73,12 +83,12 @@ PRESETS = {
 }
 
 
-def _fit_config(overrides: dict | None, task: str):
+def _fit_config(overrides: dict | None, task: str, families: tuple[str, ...]):
     from adaptgrasp.grammar.dataset import DatasetConfig
     from adaptgrasp.grammar.train import FitConfig
 
     overrides = dict(overrides or {})
-    data = DatasetConfig(**{**overrides.pop("data", {}), "task": task})
+    data = DatasetConfig(**{**overrides.pop("data", {}), "task": task, "families": families})
     return FitConfig(data=data, **overrides)
 
 
@@ -100,9 +110,9 @@ def plan(preset: str, out=None, variants=None, seeds=None) -> dict:
     for variant in variants:
         for seed in seeds:
             config = TrainConfig(variant=variant, seed=seed, total_steps=p.steps[variant], grammar=str(grammar),
-                                 task=TaskOptions(id=p.task), **p.train)
+                                 task=TaskOptions(id=p.task, object_families=p.families), **p.train)
             runs.append((root / "runs" / f"{variant}_seed{seed}", config))
-    return {"root": root, "grammar": grammar, "fit": _fit_config(p.grammar, p.task), "runs": runs}
+    return {"root": root, "grammar": grammar, "fit": _fit_config(p.grammar, p.task, p.families), "runs": runs}
 
 
 def _check_saved_runs(runs, preset: str) -> None:

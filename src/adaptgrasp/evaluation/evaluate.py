@@ -34,7 +34,7 @@ from adaptgrasp.files import write_atomic, write_json
 from adaptgrasp.metrics import bootstrap_ci
 from adaptgrasp.sim.physics import ALL_NAMES
 
-OBJECT_SETS = ("train", "held_out_seeds", "held_out_families", "flat_thin")
+OBJECT_SETS = ("train", "held_out_seeds", "held_out_families", "flat_thin", "small_irregular")
 GRIPPER_SETS = ("train", "held_out")
 E_MODES = ("true", "stale", "zero")
 EVAL_SEED = 5_000_000
@@ -98,8 +98,8 @@ class EvalSpec:
     seed: int = EVAL_SEED
     """Episode seeds are seed, seed + 1, ... (the same in every cell)."""
     objects: str = "train"
-    """'train', 'held_out_seeds' (unseen seeds of the training families), 'held_out_families', 'flat_thin' (the
-    disc, slab and rod families, which training does not draw), a third-party set fetched by `adaptgrasp data
+    """'train', 'held_out_seeds' (unseen seeds of the run's training families), 'held_out_families', 'flat_thin' (the
+    disc, slab and rod families), 'small_irregular' (small, blob), a third-party set fetched by `adaptgrasp data
     third-party` ('ycb'), or a folder of OBJ/STL meshes."""
     grippers: str = "train"
     """'train' or 'held_out' (morphology ids >= 100,000)."""
@@ -191,16 +191,18 @@ class EvalSpec:
         from adaptgrasp.sim.objects import (
             FLAT_THIN_FAMILIES,
             HELD_OUT_FAMILIES,
-            TRAIN_FAMILIES,
+            SMALL_IRREGULAR_FAMILIES,
         )
 
         overrides: dict = {}
         if self.objects == "held_out_seeds":
-            overrides.update(object_families=TRAIN_FAMILIES, object_seeds=HELD_OUT_OBJECT_SEEDS, object_ids=())
+            overrides.update(object_families=base.object_families, object_seeds=HELD_OUT_OBJECT_SEEDS, object_ids=())
         elif self.objects == "held_out_families":
             overrides.update(object_families=HELD_OUT_FAMILIES, object_seeds=(0, 200), object_ids=())
         elif self.objects == "flat_thin":
             overrides.update(object_families=FLAT_THIN_FAMILIES, object_seeds=(0, 200), object_ids=())
+        elif self.objects == "small_irregular":
+            overrides.update(object_families=SMALL_IRREGULAR_FAMILIES, object_seeds=(0, 200), object_ids=())
         elif self.objects != "train":
             overrides.update(mesh_folder=str(self._mesh_folder()), mesh_folder_strict=self.strict, object_ids=())
         if self.grippers == "held_out":

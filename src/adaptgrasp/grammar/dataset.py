@@ -53,11 +53,20 @@ class DatasetConfig:
     task: str = "adaptgrasp/GraspLift-v0"
     """The task whose episodes are drawn (`adaptgrasp.sim.tasks.TASK_IDS`); its context e is what the fusion model
     with e reads, so a latent policy on a task needs a grammar fit on that task."""
+    families: tuple[str, ...] = ()
+    """Target families of the training split (`sim.objects.FAMILIES`); empty: the task's training families. The
+    held-out objects are unseen seeds of these and the held-out families, so each family's IoU is measured."""
 
     def __post_init__(self):
         from adaptgrasp.sim.tasks import task_config
 
         task_config(self.task, "dataset.task")
+        from adaptgrasp.sim.objects import FAMILIES
+
+        object.__setattr__(self, "families", tuple(self.families))
+        unknown = [f for f in self.families if f not in FAMILIES]
+        if unknown:
+            raise ValueError(f"dataset.families {unknown}: accepted {list(FAMILIES)}")
         require_ints("dataset", self, dict.fromkeys(("episodes", "held_out_episodes", "shard_size"), 1))
         if self.fill not in ("none", "down", "hull"):
             raise ValueError(f"dataset.fill must be 'none', 'down' or 'hull', got {self.fill!r}")
@@ -66,21 +75,25 @@ class DatasetConfig:
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
-        if d["task"] == DatasetConfig.task:  # GraspLift-v0's sets were written before the field: they stay valid
+        # Sets written before these fields existed (GraspLift-v0's, its training families) stay valid.
+        if d["task"] == DatasetConfig.task:
             del d["task"]
+        if not d["families"]:
+            del d["families"]
         return {**d, "format_version": FORMAT_VERSION}
 
 
 def split_env_kwargs(split: str, config: DatasetConfig) -> dict:
     """TaskConfig fields of each split's episodes (physics randomized as in training, snapshot on)."""
     from adaptgrasp.sim.grippers import held_out_ids
-    from adaptgrasp.sim.objects import FAMILIES, FLAT_THIN_FAMILIES
+    from adaptgrasp.sim.objects import FAMILIES, HELD_OUT_FAMILIES, TRAIN_FAMILIES
 
     kwargs = {"start_yaw": config.start_yaw, "snapshot": True}
     if split == "train":
-        return kwargs
+        return {**kwargs, "object_families": config.families} if config.families else kwargs
     if split == "held_out_objects":  # unseen seeds of the training and the held-out families (in FAMILIES order)
-        families = tuple(f for f in FAMILIES if f not in FLAT_THIN_FAMILIES)
+        trained = config.families or TRAIN_FAMILIES
+        families = tuple(f for f in FAMILIES if f in trained or f in HELD_OUT_FAMILIES)
         return {**kwargs, "object_families": families, "object_seeds": HELD_OUT_OBJECT_SEEDS}
     if split == "held_out_grippers":
         return {**kwargs, "gripper_ids": tuple(held_out_ids(100))}

@@ -165,7 +165,8 @@ def _train_autoencoder(run: _Run, name: str, model: VoxelAutoencoder, inputs, ta
 
 
 @torch.no_grad()
-def _held_out_iou(model: VoxelAutoencoder, inputs, targets, sides) -> float:
+def _held_out_ious(model: VoxelAutoencoder, inputs, targets, sides) -> torch.Tensor:
+    """Per-sample IoU of the reconstruction of `targets` from `inputs`."""
     model.eval()
     scores = []
     for start in range(0, len(inputs), 64):
@@ -175,7 +176,20 @@ def _held_out_iou(model: VoxelAutoencoder, inputs, targets, sides) -> float:
         logits, _ = model.decode(z)
         scores.append(iou(logits, y, float(model.threshold)))
     model.train()
-    return float(torch.cat(scores).mean())
+    return torch.cat(scores)
+
+
+def _held_out_iou(model: VoxelAutoencoder, inputs, targets, sides) -> float:
+    return float(_held_out_ious(model, inputs, targets, sides).mean())
+
+
+def _target_metrics(model: VoxelAutoencoder, held: dict, source: str, sides) -> dict:
+    """Held-out IoU of a target autoencoder, overall and per target family."""
+    scores = _held_out_ious(model, held[source], held["full"], sides).numpy()
+    families = np.array([str(i).split("/", 1)[0] for i in held["object_id"]])
+    return {"held_out_iou": float(scores.mean()),
+            "held_out_iou_by_family": {f: round(float(scores[families == f].mean()), 4)
+                                       for f in dict.fromkeys(families)}}
 
 
 def mean_shape_iou(train_targets: np.ndarray, held_targets: np.ndarray) -> float:
@@ -306,8 +320,7 @@ def fit(out_dir, config: FitConfig = FitConfig(), progress: bool = True) -> dict
             model = VoxelAutoencoder(AutoencoderConfig(latent_dim=latent, resolution=r, side_dim=1, width=config.width))
             m = _train_autoencoder(
                 run, name, model, train[source], train["full"], sides["train"], config.target_steps, config,
-                lambda mdl, s=source: {"held_out_iou": _held_out_iou(mdl, held_objects[s], held_objects["full"],
-                                                                     sides["held"])},
+                lambda mdl, s=source: _target_metrics(mdl, held_objects, s, sides["held"]),
             )
             metrics["targets"][name] = {k: v for k, v in m.items() if k != "losses"}
             metrics["targets"][name]["mean_shape_iou"] = mean_shape_iou(train["full"], held_objects["full"])

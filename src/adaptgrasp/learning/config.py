@@ -35,22 +35,24 @@ class TaskOptions:
     what `gym.make(id)` gives."""
 
     id: str = "adaptgrasp/GraspLift-v0"
-    """The task's Gymnasium id: the paper's GraspLift-v0 or GraspLiftSpace-v0 (`sim.space`)."""
+    """adaptgrasp/GraspLift-v0 or adaptgrasp/GraspLiftSpace-v0."""
     randomize_physics: bool = True
     """Draw physics per episode from the task's ranges (False: nominal physics)."""
+    object_families: tuple[str, ...] = ()
+    """Target families (`sim.objects`); empty: the task's."""
     object_ids: tuple[str, ...] = ()
-    """Only these targets ('family/seed'); empty: the task's training pool."""
+    """Only these targets ('family/seed'); empty: all."""
     gripper_ids: tuple[int, ...] = ()
-    """Only these gripper morphology ids; empty: the task's training morphologies."""
+    """Only these gripper morphology ids; empty: all."""
     object_region: float | None = None
-    """Half-side (m) of the square the target is placed in; None: the task's."""
+    """Half-side (m) of the target's square; None: the task's."""
     tcp_start_xy: float | None = None
-    """Half-side (m) of the square the TCP starts above; None: the task's."""
+    """Half-side (m) of the TCP's start square."""
 
 
 @dataclass(frozen=True)
 class VisualOptions:
-    """The visual variant's encoder and its SAC batches (read by the visual variant only)."""
+    """The visual variant's CNN and its SAC batches."""
 
     features: int = 32
     """d_v, the CNN's output size."""
@@ -74,7 +76,7 @@ class TrainConfig:
     grammar: str = "outputs/grammar"
     """A finished `adaptgrasp grammar fit` folder (latent variants only)."""
     reward: dict[str, float] = field(default_factory=lambda: dict(rewards.DEFAULT_WEIGHTS))
-    """Weight of each reward term (`adaptgrasp.sim.rewards`; a negative weight is a penalty)."""
+    """Weight of each reward term (`adaptgrasp.sim.rewards`; negative: a penalty)."""
     n_envs: int = 8
     """Environments, stepped in one worker process beside the learner."""
     gradient_steps: int = 4
@@ -146,9 +148,13 @@ class TrainConfig:
             raise ValueError(f"train.visual.snapshot_group must lie in [1, 64] and divide train.batch_size = "
                              f"{self.batch_size}, got {v.snapshot_group}")
         t = self.task
+        from adaptgrasp.sim.objects import FAMILIES
         from adaptgrasp.sim.tasks import task_config
 
         task_config(t.id, "train.task.id")
+        unknown = [f for f in t.object_families if f not in FAMILIES]
+        if unknown:
+            raise ValueError(f"train.task.object_families {unknown}: accepted {list(FAMILIES)}")
         for name in ("object_region", "tcp_start_xy"):
             value = getattr(t, name)
             if value is not None and not (isinstance(value, (int, float)) and 0 <= value <= 0.2):
@@ -174,6 +180,8 @@ class TrainConfig:
         t = self.task
         placement = {name: getattr(t, name) for name in ("object_region", "tcp_start_xy")
                      if getattr(t, name) is not None}
+        if t.object_families:
+            placement["object_families"] = t.object_families
         return task_config(t.id).replace(randomize_physics=t.randomize_physics, object_ids=t.object_ids,
                                          gripper_ids=t.gripper_ids, reward_weights=self.reward,
                                          fill_discount=self.gamma, **placement)

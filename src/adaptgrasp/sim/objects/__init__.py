@@ -16,8 +16,10 @@ collision shape, the inertia and the mesh agree.
 from adaptgrasp.sim.objects.families import (
     FAMILIES,
     FAMILY_LIMITS,
+    EVERYDAY_FAMILIES,
     FLAT_THIN_FAMILIES,
     HELD_OUT_FAMILIES,
+    SMALL_IRREGULAR_FAMILIES,
     TRAIN_FAMILIES,
     SizeLimits,
     Target,
@@ -35,9 +37,11 @@ from adaptgrasp.sim.objects.sets import (
 __all__ = [
     "FAMILIES",
     "FAMILY_LIMITS",
+    "EVERYDAY_FAMILIES",
     "FLAT_THIN_FAMILIES",
     "FORMAT_VERSION",
     "HELD_OUT_FAMILIES",
+    "SMALL_IRREGULAR_FAMILIES",
     "SizeLimits",
     "TRAIN_FAMILIES",
     "Target",

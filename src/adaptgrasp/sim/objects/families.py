@@ -7,6 +7,7 @@ import re
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from scipy.spatial import ConvexHull
 
 from adaptgrasp.sim.objects.target import (
     SizeLimits,
@@ -15,6 +16,7 @@ from adaptgrasp.sim.objects.target import (
     hull,
     min_width_rotation,
     size_violations,
+    volume_centroid,
 )
 
 FAMILIES: tuple[str, ...] = (
@@ -29,18 +31,29 @@ FAMILIES: tuple[str, ...] = (
     "disc",
     "slab",
     "rod",
+    "small",
+    "blob",
 )
 HELD_OUT_FAMILIES: tuple[str, ...] = ("hex_prism", "superquadric")
 FLAT_THIN_FAMILIES: tuple[str, ...] = ("disc", "slab", "rod")
 """Coins and lids, phones and books, pens and cutlery: flatter and thinner than the default size limits allow, each
 with its own (FAMILY_LIMITS). Not in TRAIN_FAMILIES until a grammar refit and training with them are measured."""
-TRAIN_FAMILIES: tuple[str, ...] = tuple(f for f in FAMILIES if f not in HELD_OUT_FAMILIES + FLAT_THIN_FAMILIES)
+SMALL_IRREGULAR_FAMILIES: tuple[str, ...] = ("small", "blob")
+"""Dice, nuts and erasers (`small`: a box, cylinder or ellipsoid of 1.2-3 cm), and lumpy non-convex things, stones
+and fruit and toys, taken as their convex hull as MuJoCo collides them (`blob`). Not in TRAIN_FAMILIES yet either."""
+EVERYDAY_FAMILIES: tuple[str, ...] = tuple(
+    f for f in FAMILIES if f not in HELD_OUT_FAMILIES)
+"""The training families with the flat, thin, small and irregular ones: the candidate distribution of what people
+grasp (`--task.object-families`, `grammar fit --families`)."""
+TRAIN_FAMILIES: tuple[str, ...] = tuple(
+    f for f in FAMILIES if f not in HELD_OUT_FAMILIES + FLAT_THIN_FAMILIES + SMALL_IRREGULAR_FAMILIES)
 FAMILY_LIMITS: dict[str, SizeLimits] = {
     # Heights from 6 mm: the oracle pinches targets this flat from the table (scripted.FLAT_HEIGHT).
     "disc": SizeLimits(min_width=0.03, max_width=0.05, max_length=0.05, min_height=0.006, max_height=0.02),
     "slab": SizeLimits(min_width=0.025, max_width=0.05, max_length=0.08, min_height=0.006, max_height=0.02),
     # Lying rods 1-2 cm thick: thinner than the default 2.5 cm grasp width, as tall as they are wide.
     "rod": SizeLimits(min_width=0.01, max_width=0.02, max_length=0.08, min_height=0.01, max_height=0.02),
+    "small": SizeLimits(min_width=0.012, max_width=0.025, max_length=0.03, min_height=0.012, max_height=0.03),
 }
 """The size limits a family is drawn in when the caller gives the default SizeLimits()."""
 
@@ -231,6 +244,57 @@ def _morphed_cube(rng: np.random.Generator, lim: SizeLimits) -> tuple[np.ndarray
     return points, params
 
 
+def _small(rng: np.random.Generator, lim: SizeLimits) -> tuple[np.ndarray, dict]:
+    """A box, an upright cylinder or an ellipsoid (its parameters say which), drawn in `small`'s limits."""
+    return (_box, _cylinder, _ellipsoid)[int(rng.integers(3))](rng, lim)
+
+
+_BLOB_LOBES = (2, 4)
+"""Lobes per blob (inclusive)."""
+_BLOB_POINTS = 40
+"""Surface points sampled per lobe; the hull keeps ~50-60 of them."""
+_BLOB_BASES = (0.2, 0.3, 0.4, 0.5)
+"""Shares of the height cut flat at the bottom, tried in turn until the centre of mass stands over the cut: a blob
+rests on a face rather than rolling off a vertex (a higher cut gives a wider base)."""
+
+
+def _stands(points: np.ndarray) -> bool:
+    """Whether the hull's centre of mass lies over its lowest face, with 2 % of the base's size to spare."""
+    vertices, faces = hull(points)
+    _, centroid = volume_centroid(vertices, faces)
+    base = vertices[np.isclose(vertices[:, 2], vertices[:, 2].min(), atol=1e-9)][:, :2]
+    if len(base) < 3:
+        return False
+    edges = ConvexHull(base).equations  # outward normals n and offsets b: inside where n . x + b <= 0
+    margin = 0.02 * float(np.ptp(base, axis=0).min())
+    return bool((edges[:, :2] @ centroid[:2] + edges[:, 2] <= -margin).all())
+
+
+def _blob(rng: np.random.Generator, lim: SizeLimits) -> tuple[np.ndarray, dict]:
+    """A lumpy shape: 2-4 overlapping ellipsoidal lobes of random size and placement, taken as their convex hull
+    (how MuJoCo collides a non-convex mesh), cut flat at the bottom, in the default size limits."""
+    width = _uniform(rng, lim.min_width, lim.max_width, "blob width")
+    length = _uniform(rng, width, lim.max_length, "blob length")
+    height = _uniform(rng, lim.min_height, lim.max_height, "blob height")
+    while True:  # a draw whose every cut leaves it toppling is drawn again (rare: a few per hundred)
+        lobes = int(rng.integers(_BLOB_LOBES[0], _BLOB_LOBES[1] + 1))
+        clouds = []
+        for _ in range(lobes):
+            direction = rng.normal(size=(_BLOB_POINTS, 3))
+            direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+            clouds.append(direction * rng.uniform(0.3, 0.7, 3) + rng.uniform(-0.5, 0.5, 3) * [1.0, 1.0, 0.6])
+        cloud = np.vstack(clouds)
+        cloud[:, :2] = cloud[:, :2] @ min_width_rotation(cloud[:, :2]).T  # the grasp width along y
+        low, high = cloud[:, 2].min(), cloud[:, 2].max()
+        for base in _BLOB_BASES:
+            points = cloud.copy()
+            points[:, 2] = np.maximum(points[:, 2], low + base * (high - low))
+            points, _ = _fit_box(points, (length, width, height))
+            if _stands(points):
+                return points, {"lobes": float(lobes), "base": base, "length": length, "width": width,
+                                "height": height}
+
+
 _BUILDERS: dict[str, Callable[[np.random.Generator, SizeLimits], tuple[np.ndarray, dict]]] = {
     "box": _box,
     "cylinder": _cylinder,
@@ -243,6 +307,8 @@ _BUILDERS: dict[str, Callable[[np.random.Generator, SizeLimits], tuple[np.ndarra
     "disc": _cylinder,
     "slab": _box,
     "rod": _capsule,
+    "small": _small,
+    "blob": _blob,
 }
 
 
