@@ -120,6 +120,40 @@ def test_a_pad_pressing_past_the_crushing_force_breaks_the_target():
     env.close()
 
 
+def test_a_sustained_press_crushes_and_a_first_contacts_spike_does_not():
+    """A light target (crushing force 1.5 N): a 1 N squeeze whose 100 Hz pad force spikes past 1.5 N at first contact
+    lifts it; a 2 N squeeze, sustained past 1.5 N, crushes it."""
+    env = _space()
+    samples = []
+    read = env._target_contacts
+
+    def sampled():  # the pad force at every 100 Hz check, to show the spike the criterion ignores
+        force, touching = read()
+        samples.append(force)
+        return force, touching
+
+    env._target_contacts = sampled
+    forced = {"mass_scale": 0.2, "crush_strength": 7.5, "gravity_z": -1.62, "mu_obj": 1.0}
+    spiked = 0
+    for squeeze, crushed, seeds in ((1.0, False, range(8)), (2.0, True, range(3))):
+        for seed in seeds:
+            env.reset(seed=seed, options={"physics": forced})
+            assert env.params.crushing_force == pytest.approx(1.5)
+            controller = SpaceController("fixed", ScriptedSettings(squeeze=squeeze, lift_speed=1.0, close_speed=0.2))
+            controller.reset(env)
+            samples.clear()
+            done = False
+            while not done:
+                *_, terminated, truncated, info = env.step(controller.act(env))
+                done = terminated or truncated
+            assert (info["failure"] == "crushed") == crushed, (squeeze, seed, info["failure"])
+            if not crushed:
+                assert info["success"]
+                spiked += max(samples) > 1.5
+    assert spiked >= 2  # the first touch does knock past the crushing force, for a few milliseconds (3 of 8)
+    env.close()
+
+
 def _push(env, forced, steps=60):
     """With open jaws, come down 3 cm beside the target and sweep the near finger 4.5 cm towards it along the closing
     axis (its outer face, 6-14 mm outside its pad, ends up to 3 cm past the target's near face), then stay still:

@@ -13,10 +13,13 @@ Mechanisms (each physical, none reads e; chosen by measurement: `benchmarks/resu
     - A force-controlled gripper: the action's last entry is the squeeze, each jaw's force limit, 0.3 .. 30 N on a
       log scale (`TaskConfig.squeeze_action`). A two-pad hold needs 2 mu_pair F >= m (|g| + a): the squeeze that
       holds grows with weight and lift acceleration over the pads' friction with the target.
-    - Fragile targets: a finger pressing on the target harder than its crushing force breaks it (`crushed`, checked
-      at 100 Hz, so a pad's impact counts). The crushing force is crush_strength x mass_scale: at a fixed geometry,
-      the strength of a porous or cellular material grows with its density (linearly for prismatic cells crushed
-      along their axis, Gibson & Ashby, Cellular Solids, 1997). A light target is held only inside a narrow band of
+    - Fragile targets: a finger pressing on the target harder than its crushing force, averaged over a control step
+      (50 ms, the mean of 100 Hz samples), breaks it (`crushed`). A first contact knocks for 2-6 ms at up to ~2.5x
+      the squeeze; that spike is the soft contact's penetration recovery, set by its solver parameters, and judging
+      crushing by it capped the aware oracle at 0.60-0.70 on light targets whatever it squeezed (0.88 judged on the
+      step's mean). The crushing force is crush_strength x mass_scale: at a fixed geometry, the strength of a porous
+      or cellular material grows with its density (linearly for prismatic cells crushed along their axis, Gibson &
+      Ashby, Cellular Solids, 1997). A light target is held only inside a narrow band of
       squeeze and a heavy one at high gravity needs a squeeze that crushes a light one, so no single squeeze serves
       the distribution. (With a crushing force independent of the mass, a blind squeeze matches an aware one wherever
       every context stays solvable: `benchmarks/results/squeeze_window_bound.json`.)

@@ -106,7 +106,8 @@ TOUCH_GAP = 0.003
 FAILURES = ("slip", "insufficient_lift", "missed", "knocked_off", "no_grasp", "sim_unstable")
 SPACE_FAILURES = ("crushed", "floated_away")
 """Failure classes of the tasks whose targets break (`crush_strength` in e) or float (`TaskConfig.float_away`):
-- `crushed`: a finger pressed on the target harder than its crushing force, checked at 100 Hz (terminated);
+- `crushed`: a finger pressed on the target harder than its crushing force, averaged over a control step (the mean
+  of 100 Hz samples; terminated);
 - `floated_away`: touched by the gripper, not held, and moved `float_away` from where it rested (terminated)."""
 
 
@@ -376,6 +377,7 @@ class GraspLiftEnv(gym.Env):
         descent_while_closing = max(0.0, -act[2]) if finger_goal > finger else 0.0
         ctrl = data.ctrl
         expected_time = data.time + SUBSTEPS * TIMESTEP
+        pad_forces = 0.0
         for k in range(1, INTERPOLATION_CHUNKS + 1):
             f = k / INTERPOLATION_CHUNKS
             finger += min(max(finger_goal - finger, -finger_step), finger_step)
@@ -384,9 +386,13 @@ class GraspLiftEnv(gym.Env):
             mujoco.mj_step(model, data, nstep=SUBSTEPS // INTERPOLATION_CHUNKS)
             if (self._crushing_force < math.inf and not self._crushed) or (cfg.float_away is not None
                                                                             and not self._touched):
-                pad_force, touching = self._target_contacts()  # at 100 Hz: a knock may end within the step
-                self._crushed |= pad_force > self._crushing_force
+                pad_force, touching = self._target_contacts()  # at 100 Hz: a touch may end within the step
+                pad_forces += pad_force
                 self._touched |= touching
+        # Crushed by the pad force sustained over the step (its 100 Hz mean), not by a sample of it: a first
+        # contact's 2-6 ms spike (up to ~2.5x the squeeze, measured) is the soft contact's penetration recovery, set
+        # by its solver parameters, and a cellular material collapses under a sustained load.
+        self._crushed |= pad_forces / INTERPOLATION_CHUNKS > self._crushing_force
         # MuJoCo answers a diverging state (bad qacc) by resetting data, which rewinds the clock: catch it here.
         unstable = abs(data.time - expected_time) > 0.5 * TIMESTEP
         self._finger_setpoint = finger
