@@ -342,3 +342,34 @@ def test_squeeze_window_bound_finds_no_value_where_the_crush_limit_clears_every_
     assert overlap["value_of_context"] > 0.05 and overlap["aware_worst_cell"] < 0.9
     bad = _script("squeeze_window_bound.py", "--samples", 10, check=False)
     assert bad.returncode != 0 and "--samples must be >= 1000" in bad.stderr
+
+
+def _eval_folder(root, name, variant, successes, gravities, e_mode="true"):
+    from adaptgrasp.learning.config import TrainConfig
+
+    folder = root / name
+    folder.mkdir()
+    records = [{"cell": 0, "seed": 5_000_000 + i, "success": bool(s), "failure": "none" if s else "crushed",
+                "physics": {"gravity_z": g, "mu_obj": 0.4, "mass_scale": 1.0}}
+               for i, (s, g) in enumerate(zip(successes, gravities))]
+    (folder / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+    summary = {"run": "", "seed": 0, "success_rate": float(np.mean(successes)), "spec": {"e_mode": e_mode},
+               "train_config": TrainConfig(variant=variant).to_dict()}
+    (folder / "summary.json").write_text(json.dumps(summary))
+    return folder
+
+
+def test_context_gain_pairs_episodes_bins_them_by_gravity_and_measures_the_shuffled_drop(tmp_path):
+    gravities = [-9.0] * 10 + [-0.2] * 10  # A wins only at low gravity: 8 of its 10 there against B's 3
+    a = _eval_folder(tmp_path, "a", "latent_env", [1] * 10 + [1] * 8 + [0] * 2, gravities)
+    b = _eval_folder(tmp_path, "b", "latent", [1] * 10 + [1] * 3 + [0] * 7, gravities)
+    shuffled = _eval_folder(tmp_path, "s", "latent_env", [1] * 10 + [0] * 10, gravities, e_mode="stale")
+    result = json.loads(_script("context_gain.py", "--a", a, "--b", b, "--a-shuffled", shuffled,
+                                "--figure", tmp_path / "gain.png").stdout)
+    assert result["paired"]["difference"] == 0.25 and result["paired"]["pairs"] == 20
+    rows = result["by_gravity_mu_obj"]["cells"]
+    assert rows[0][1]["difference"] == 0.0 and rows[3][1]["difference"] == 0.5  # Earth row, small-body row
+    assert rows[1][1] is None and rows[0][0] is None
+    assert result["failures_by_gravity_b"]["-0.3..-0.1"]["crushed"] == 0.7
+    assert result["shuffled_e_drop"]["difference"] == 0.4  # wrong e costs A 8 of its 20
+    assert (tmp_path / "gain.png").stat().st_size > 10_000

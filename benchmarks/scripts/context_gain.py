@@ -86,10 +86,10 @@ def _figure(result: dict, path: Path) -> None:
     ax.set_xlabel("mu_obj"), ax.set_ylabel("gravity_z (m/s^2)")
     ax.set_title(f"success {result['a_label']} - {result['b_label']}", fontsize=9)
     fig.colorbar(image, ax=ax, shrink=0.8)
-    for ax, side in zip(axes[1:], ("a", "b")):
-        table = result[f"failures_by_gravity_{side}"]
+    tables = [result[f"failures_by_gravity_{side}"] for side in ("a", "b")]
+    outcomes = ["none"] + sorted({k for t in tables for row in t.values() for k in row} - {"none", "episodes"})
+    for ax, side, table in zip(axes[1:], ("a", "b"), tables):  # one colour per outcome in both panels
         regimes = list(table)
-        outcomes = sorted({k for row in table.values() for k in row if k != "episodes"})
         bottom = np.zeros(len(regimes))
         for k, outcome in enumerate(outcomes):
             heights = np.array([table[g].get(outcome, 0.0) for g in regimes])
