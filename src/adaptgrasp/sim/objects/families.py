@@ -48,7 +48,8 @@ grasp (`--task.object-families`, `grammar fit --families`)."""
 TRAIN_FAMILIES: tuple[str, ...] = tuple(
     f for f in FAMILIES if f not in HELD_OUT_FAMILIES + FLAT_THIN_FAMILIES + SMALL_IRREGULAR_FAMILIES)
 FAMILY_LIMITS: dict[str, SizeLimits] = {
-    # Heights from 6 mm: the oracle pinches targets this flat from the table (scripted.FLAT_HEIGHT).
+    # Heights from 6 mm. The oracle pinches far flatter targets from the table (scripted.FLAT_HEIGHT): discs of 2 mm
+    # in 100 of 100 episodes (benchmarks/results/pinch_height.json); 6 mm keeps them 2 of the grammar's 3.4 mm voxels.
     "disc": SizeLimits(min_width=0.03, max_width=0.05, max_length=0.05, min_height=0.006, max_height=0.02),
     "slab": SizeLimits(min_width=0.025, max_width=0.05, max_length=0.08, min_height=0.006, max_height=0.02),
     # Lying rods 1-2 cm thick: thinner than the default 2.5 cm grasp width, as tall as they are wide.
