@@ -8,7 +8,11 @@ import torch
 
 from adaptgrasp.grammar.dataset import DatasetConfig
 from adaptgrasp.learning.config import TaskOptions, TrainConfig
-from adaptgrasp.learning.variants import StateObservation, make_variant_env, variant_task_config
+from adaptgrasp.learning.variants import (
+    StateObservation,
+    make_variant_env,
+    variant_task_config,
+)
 from adaptgrasp.sim.space import SPACE_TASK
 from adaptgrasp.sim.tasks import GRASPLIFT, SPACE, TASK_IDS, task_config
 

@@ -7,6 +7,7 @@ episode's e (`eval --e-mode stale`), how much A drops when its e is wrong. JSON,
 """
 
 import argparse
+import itertools
 import json
 from collections import Counter, defaultdict
 from pathlib import Path
@@ -29,7 +30,7 @@ def _bin(value: float, edges) -> int:
 
 
 def _labels(edges) -> list[str]:
-    return [f"{a:g}..{b:g}" for a, b in zip(edges, edges[1:])]
+    return [f"{a:g}..{b:g}" for a, b in itertools.pairwise(edges)]
 
 
 def _by_episode(evals: list[dict]) -> dict:

@@ -14,9 +14,9 @@ collision shape, the inertia and the mesh agree.
 """
 
 from adaptgrasp.sim.objects.families import (
+    EVERYDAY_FAMILIES,
     FAMILIES,
     FAMILY_LIMITS,
-    EVERYDAY_FAMILIES,
     FLAT_THIN_FAMILIES,
     HELD_OUT_FAMILIES,
     SMALL_IRREGULAR_FAMILIES,
@@ -27,7 +27,11 @@ from adaptgrasp.sim.objects.families import (
     sample_target_ids,
     target_from_id,
 )
-from adaptgrasp.sim.objects.meshes import load_mesh_folder, scan_mesh_folder, target_from_mesh_file
+from adaptgrasp.sim.objects.meshes import (
+    load_mesh_folder,
+    scan_mesh_folder,
+    target_from_mesh_file,
+)
 from adaptgrasp.sim.objects.sets import (
     FORMAT_VERSION,
     generate_target_set,
@@ -35,15 +39,15 @@ from adaptgrasp.sim.objects.sets import (
 )
 
 __all__ = [
+    "EVERYDAY_FAMILIES",
     "FAMILIES",
     "FAMILY_LIMITS",
-    "EVERYDAY_FAMILIES",
     "FLAT_THIN_FAMILIES",
     "FORMAT_VERSION",
     "HELD_OUT_FAMILIES",
     "SMALL_IRREGULAR_FAMILIES",
-    "SizeLimits",
     "TRAIN_FAMILIES",
+    "SizeLimits",
     "Target",
     "generate_target_set",
     "load_mesh_folder",
