@@ -247,6 +247,8 @@ def _flat(d: dict, prefix: str = "") -> dict:
 
 
 def _short(value) -> str:
+    if isinstance(value, str):
+        return value.removeprefix("adaptgrasp/")  # task ids: 'task.id=GraspLiftSpace-v0'
     return f"{value:g}" if isinstance(value, float) else str(value)
 
 
