@@ -63,9 +63,13 @@ PRESETS = {
     "space": Preset(
         variants=("latent_env", "latent", "state", "state_blind"), seeds=(0, 1, 2),
         steps={v: 300_000 for v in VARIANTS},
-        train={}, grammar={}, task="adaptgrasp/GraspLiftSpace-v0",
+        # No charge for lifting fast: the 36-step budget fails slow lifts. With GraspLift-v0's lift_speed -3,
+        # insufficient_lift grew to half of latent_env's episodes (0.27 at 60-80k); at 0, 0.05 (latent_env seed 0,
+        # benchmarks/results/space_learning_seed0.json).
+        train={"reward": {"lift_speed": 0.0}}, grammar={}, task="adaptgrasp/GraspLiftSpace-v0",
         description="the paper's claim on the space family (Earth to near-microgravity, where knowing e decides the "
-                    "grasp): latent_env, latent and the privileged state with and without e, 3 seeds x 300k steps",
+                    "grasp): latent_env, latent and the privileged state with and without e, 3 seeds x 300k steps, "
+                    "with no lift-speed charge",
     ),
     "everyday": Preset(
         variants=("latent_env", "latent"), seeds=(0, 1, 2),
