@@ -338,12 +338,7 @@ def _scripted(cmd: Scripted) -> int:
     from adaptgrasp.sim.episodes import summarize
     from adaptgrasp.sim.grippers import held_out_ids
     from adaptgrasp.sim.objects import TRAIN_FAMILIES
-    from adaptgrasp.sim.scripted import (
-        ScriptedController,
-        ScriptedSettings,
-        SpaceController,
-        run_episodes,
-    )
+    from adaptgrasp.sim.scripted import ScriptedSettings, controller_for, run_episodes
     from adaptgrasp.sim.task import GraspLiftEnv
     from adaptgrasp.sim.tasks import task_config
 
@@ -352,8 +347,7 @@ def _scripted(cmd: Scripted) -> int:
     base = task_config(cmd.task, "--task")
     forced = _parse_physics(cmd.physics)
     phys.check_params(phys.NOMINAL.replace(**forced))  # names and values, before any episode runs
-    kind = SpaceController if base.squeeze_action else ScriptedController
-    controller = kind(cmd.mode, ScriptedSettings(lift_speed=cmd.lift_speed))
+    controller = controller_for(base, cmd.mode, ScriptedSettings(lift_speed=cmd.lift_speed))
     env = GraspLiftEnv(
         base,
         snapshot=False,

@@ -388,9 +388,9 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
         records = run_episodes(policy, env, spec, progress)
         oracle = None
         if spec.oracle:  # the same episodes, the same runner: the e-aware scripted oracle
-            from adaptgrasp.sim.scripted import Oracle, aware_controller
+            from adaptgrasp.sim.scripted import Oracle, controller_for
 
-            oracle = run_episodes(Oracle(aware_controller(env.unwrapped.config)), env, spec, progress, desc="oracle")
+            oracle = run_episodes(Oracle(controller_for(env.unwrapped.config)), env, spec, progress, desc="oracle")
     finally:
         env.close()
     summary = {"run": str(run), "variant": config.variant, "label": config.label, "seed": config.seed,

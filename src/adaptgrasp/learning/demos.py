@@ -1,9 +1,9 @@
 """Scripted-oracle episodes seen through an observation variant, for seeding SAC's replay buffer.
 
-The task's e-aware oracle (`adaptgrasp.sim.scripted.aware_controller`) acts on privileged state; the policy only ever sees the
-variant's observation of those transitions. Every other episode gets Gaussian action noise, so the buffer also holds
-near-misses and failures (the critic needs to see what not to do). A run that uses them says so in its config
-(`TrainConfig.demo_episodes`) and in the report.
+The task's e-aware oracle (`adaptgrasp.sim.scripted.controller_for`) acts on privileged state; the policy only
+ever sees the variant's observation of those transitions. Every other episode gets Gaussian action noise, so the
+buffer also holds near-misses and failures (the critic needs to see what not to do). A run that uses them says so
+in its config (`TrainConfig.demo_episodes`) and in the report.
 """
 
 from __future__ import annotations
@@ -40,10 +40,10 @@ class _NoisyOracle:
         self.oracle, self.rng, self.noise = None, rng, noise
 
     def start(self, env, obs=None, info=None) -> None:
-        from adaptgrasp.sim.scripted import Oracle, aware_controller
+        from adaptgrasp.sim.scripted import Oracle, controller_for
 
         if self.oracle is None:
-            self.oracle = Oracle(aware_controller(env.unwrapped.config))
+            self.oracle = Oracle(controller_for(env.unwrapped.config))
         self.oracle.start(env)
 
     def act(self, obs) -> np.ndarray:

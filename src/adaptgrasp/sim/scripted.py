@@ -305,7 +305,8 @@ class SpaceController(ScriptedController):
         self._heights = (object_z, tcp_z)
 
 
-def aware_controller(config) -> ScriptedController:
-    """The e-aware oracle of a task (a TaskConfig): the space family's when the squeeze is an action, else
-    GraspLift-v0's adaptive controller."""
-    return SpaceController("adaptive") if config.squeeze_action else ScriptedController("adaptive")
+def controller_for(config, mode: str = "adaptive", settings: ScriptedSettings = ScriptedSettings()
+                   ) -> ScriptedController:
+    """A task's scripted controller (config: its TaskConfig): the space family's when the squeeze is an action, else
+    GraspLift-v0's; by default the e-aware oracle."""
+    return (SpaceController if config.squeeze_action else ScriptedController)(mode, settings)
