@@ -2,15 +2,15 @@
 
 import json
 import shutil
+from collections import Counter
 
 import numpy as np
 import pytest
 
-from adaptgrasp.grammar.dataset import DatasetConfig
+from adaptgrasp.grammar.dataset import DatasetConfig, load_split
 from adaptgrasp.grammar.encoder import GrammarEncoder
 from adaptgrasp.grammar.train import FitConfig, exposed_faces, fit
 from adaptgrasp.grammar.voxels import VoxelGrid
-from adaptgrasp.sim.objects import FAMILIES
 from adaptgrasp.sim.task import GraspLiftEnv
 
 TINY = FitConfig(
@@ -33,11 +33,15 @@ def test_fit_writes_artifacts_metrics_and_figures(fitted):
     assert set(metrics["targets"]) == {f"target_{m}_{d}" for m in ("perceived", "privileged") for d in (8, 16)}
     # every target autoencoder beats one shape for all held-out targets (the voxels at least half the training
     # targets occupy), on the same data
+    held = load_split(out / "data", "held_out_objects")
+    counts = Counter(str(i).split("/")[0] for i in held["object_id"])
     for name, t in metrics["targets"].items():
         assert t["held_out_iou"] > t["mean_shape_iou"] > 0.2, name
-        by_family = t["held_out_iou_by_family"]  # each held-out family's mean, which the overall one averages
-        assert set(by_family) <= set(FAMILIES) and min(by_family.values()) <= t["held_out_iou"] + 1e-4
-        assert max(by_family.values()) >= t["held_out_iou"] - 1e-4
+        # each held-out family's mean IoU: the overall one is their average weighted by the family's samples
+        by_family = t["held_out_iou_by_family"]
+        assert set(by_family) == set(counts) and len(counts) >= 3
+        weighted = sum(by_family[f] * n for f, n in counts.items()) / sum(counts.values())
+        assert weighted == pytest.approx(t["held_out_iou"], abs=1e-3)
     assert set(metrics["fusion"]) == {"latent_env", "latent"}
     for variant, m in metrics["fusion"].items():  # scored on the held-out objects and on the unseen-gripper split
         for scores in (m, m["held_out_grippers"]):
