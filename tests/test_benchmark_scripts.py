@@ -373,3 +373,16 @@ def test_context_gain_pairs_episodes_bins_them_by_gravity_and_measures_the_shuff
     assert result["failures_by_gravity_b"]["-0.3..-0.1"]["crushed"] == 0.7
     assert result["shuffled_e_drop"]["difference"] == 0.4  # wrong e costs A 8 of its 20
     assert (tmp_path / "gain.png").stat().st_size > 10_000
+
+
+def test_gap_recovered_is_the_share_of_the_privileged_gap_on_shared_episodes(tmp_path):
+    gravities = [-1.0] * 20
+    hist = _eval_folder(tmp_path, "h", "latent_hist", [1] * 15 + [0] * 5, gravities, e_mode="estimated")
+    blind = _eval_folder(tmp_path, "b", "latent", [1] * 10 + [0] * 10, gravities)
+    privileged = _eval_folder(tmp_path, "p", "latent_env", [1] * 20, gravities)
+    result = json.loads(_script("gap_recovered.py", "--hist", hist, "--blind", blind, "--privileged",
+                                privileged).stdout)
+    assert result["episodes"] == 20 and result["gap"] == 0.5
+    assert result["gap_recovered"] == 0.5  # 5 of the 10 episodes the privileged arm adds
+    low, high = result["gap_recovered_ci"]
+    assert 0.0 < low < 0.5 < high <= 1.0

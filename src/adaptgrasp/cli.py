@@ -10,6 +10,7 @@ from typing import Annotated, Literal, Union
 import tyro
 
 from adaptgrasp.evaluation.evaluate import EvalSpec
+from adaptgrasp.learning.adapt import AdaptConfig
 from adaptgrasp.learning.config import TrainConfig
 
 
@@ -216,6 +217,20 @@ class Train:
 
 
 @dataclass
+class Adapt:
+    """Phase 2 of a latent_hist run (RMA): freeze its policy and fit the adaptation module that estimates e from the
+    episode's last 20 steps of sensing and actions, on DAgger rollouts of the policy acting on its estimates. Writes
+    RUN/adaptation/ (module, adapt.json with the estimate's error per step, estimate_error.png); then
+    `adaptgrasp eval RUN --e-mode estimated`."""
+
+    run: tyro.conf.Positional[str]
+    """A finished (or checkpointed) latent_hist training run folder."""
+    config: tyro.conf.OmitArgPrefixes[AdaptConfig] = field(default_factory=AdaptConfig)
+    resume: bool = False
+    """Continue an interrupted phase 2 from its last finished iteration."""
+
+
+@dataclass
 class Eval:
     """A trained policy on a fixed, seeded episode set under any context shift (objects, grippers, physics ranges
     and sweeps, noisy / stale e, camera, clutter): episodes.jsonl (one record per episode) and summary.json."""
@@ -311,6 +326,7 @@ Command = Union[
     Annotated[Bench, tyro.conf.subcommand("bench")],
     Annotated[Grammar, tyro.conf.subcommand("grammar")],
     Annotated[Train, tyro.conf.subcommand("train")],
+    Annotated[Adapt, tyro.conf.subcommand("adapt")],
     Annotated[Eval, tyro.conf.subcommand("eval")],
     Annotated[Robustness, tyro.conf.subcommand("robustness")],
     Annotated[Compare, tyro.conf.subcommand("compare")],
@@ -474,6 +490,19 @@ def _train(cmd: Train) -> int:
     return 0
 
 
+def _adapt(cmd: Adapt) -> int:
+    from adaptgrasp.learning.adapt import adapt
+
+    result = adapt(cmd.run, cmd.config, resume=cmd.resume)
+    validation = result["validation"]
+    print(f"adaptation module fit in {len(result['iterations'])} DAgger iterations; on "
+          f"{validation['episodes']} validation episodes the policy acting on the estimate succeeds in "
+          f"{validation['success_on_estimate']:.3f}")
+    print("mean |e_hat - e| at the last step: " + ", ".join(f"{k} {v:.3f}" for k, v in validation["final_error"].items()))
+    print(f"wrote {cmd.run}/adaptation/ (module.pt, adapt.json, estimate_error.png)")
+    return 0
+
+
 def _eval(cmd: Eval) -> int:
     from adaptgrasp.evaluation.evaluate import evaluate_run
 
@@ -584,6 +613,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     _COMMAND_LINE = " ".join(["adaptgrasp", *argv])
     handlers = {Demo: _demo, Scripted: _scripted, Data: _data, Bench: _bench, Grammar: _grammar, Train: _train,
+                Adapt: _adapt,
                 Eval: _eval, Robustness: _robustness, Compare: _compare, Study: _study,
                 Report: _report, Reproduce: _reproduce}
     try:  # configuration dataclasses validate themselves while tyro builds them, before any work

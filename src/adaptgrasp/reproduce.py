@@ -229,7 +229,7 @@ def reproduce(preset: str = "default", out=None, variants=None, seeds=None, prog
     root.mkdir(parents=True, exist_ok=True)
     write_json(root / "preset.json", {"preset": preset, **dataclasses.asdict(PRESETS[preset]),
                                       "runs": [str(r.relative_to(root)) for r, _ in work["runs"]]})
-    if any(c.variant in ("latent", "latent_env") for _, c in work["runs"]):
+    if any(c.encoder_artifact is not None for _, c in work["runs"]):
         if not all((work["grammar"] / "artifacts" / v / "hash.txt").exists() for v in ("latent", "latent_env")):
             fit(work["grammar"], work["fit"], progress=progress)
     todo = [(run, config) for run, config in work["runs"] if not _finished(run, config)]

@@ -36,7 +36,7 @@ from adaptgrasp.sim.physics import ALL_NAMES
 
 OBJECT_SETS = ("train", "held_out_seeds", "held_out_families", "flat_thin", "small_irregular")
 GRIPPER_SETS = ("train", "held_out")
-E_MODES = ("true", "stale", "zero")
+E_MODES = ("true", "reset", "stale", "zero", "estimated")
 EVAL_SEED = 5_000_000
 """Default first episode seed: disjoint from training (seed * 1000 + ...), periodic evaluation (1,000,000 + i) and
 oracle episodes (2,000,000 + ...)."""
@@ -89,6 +89,45 @@ def parse_sweeps(items) -> list[tuple[str, list[float]]]:
     return sweeps
 
 
+def parse_drift(item: str) -> dict | None:
+    """'name=VALUE@START' or 'name=VALUE@START+RAMP' (VALUE a number, or LOW:HIGH drawn per episode): the physics
+    entry `name` moves to VALUE from step START on, linearly over RAMP steps (0: at once). '' is no drift."""
+    if not item:
+        return None
+    name, sep, rest = item.partition("=")
+    value, at, timing = rest.partition("@")
+    if not sep or not at or not value or not timing:
+        raise ValueError(f"drift {item!r}: expected name=VALUE@START or name=VALUE@START+RAMP (VALUE or LOW:HIGH)")
+    name = _check_name(name.strip(), "drift")
+    if name == "crush_strength":
+        raise ValueError("drift: crush_strength cannot drift (a material does not change within a grasp)")
+    start, _, ramp = timing.partition("+")
+    try:
+        start, ramp = int(start), int(ramp or 0)
+    except ValueError:
+        raise ValueError(f"drift {item!r}: START and RAMP must be integers (control steps)") from None
+    if start < 0 or ramp < 0:
+        raise ValueError(f"drift {item!r}: START and RAMP must be >= 0 control steps")
+    low, _, high = value.partition(":")
+    low = _parse_value(name, low)
+    high = _parse_value(name, high) if high else low
+    if low > high:
+        raise ValueError(f"drift {name}: low {low} > high {high}")
+    return {"parameter": name, "low": low, "high": high, "start": start, "ramp": ramp}
+
+
+def drift_option(drift: dict, seed: int, ranges) -> dict:
+    """The reset option of one episode: the drift's end value drawn from its range (on the task's scale for that
+    parameter, log-uniform where the task draws it so), seeded by the episode."""
+    low, high = drift["low"], drift["high"]
+    u = np.random.default_rng([seed, 17]).uniform()
+    if ranges.transform.get(drift["parameter"]) == "log" and low * high > 0:
+        to = float(np.sign(low) * np.exp(np.log(abs(low)) + u * (np.log(abs(high)) - np.log(abs(low)))))
+    else:
+        to = float(low + u * (high - low))
+    return {"parameter": drift["parameter"], "to": to, "start": drift["start"], "ramp": drift["ramp"]}
+
+
 @dataclass(frozen=True)
 class EvalSpec:
     """One evaluation: which episodes, under which shift. Defaults: the training distribution."""
@@ -108,10 +147,17 @@ class EvalSpec:
     training ranges is allowed (e then saturates)."""
     sweep: tuple[str, ...] = ()
     """'name=v1,v2,...': one parameter swept, or two for a grid (e.g. mu_obj=0.2,0.7,1.2 mass_scale=0.6,1.1,1.6)."""
+    drift: str = ""
+    """A context that drifts within the episode: 'name=VALUE@START[+RAMP]', e.g. mass_scale=2:5@12 (the mass moves
+    to a value drawn from 2..5 at step 12) or gravity_z=-9.81@0+25 (a gravity ramp over 25 steps); recorded per
+    episode. e follows it at every step for e_mode 'true'; 'reset' holds the reset's e (a stale context)."""
     e_noise: float = 0.0
     """Std of Gaussian noise on the e the policy sees (normalized units; clipped to [-1, 1])."""
     e_mode: str = "true"
-    """'true', 'stale' (the previous episode's e: a context estimate that did not update) or 'zero'."""
+    """'true' (at every step), 'reset' (read at the reset and held: stale under a drift), 'stale' (the previous
+    episode's e: a context estimate that did not update), 'zero', or 'estimated'
+    (a latent_hist run only: e estimated at each step from the episode's history by its adaptation module,
+    `adaptgrasp adapt`)."""
     e_claim: tuple[str, ...] = ()
     """'name=value': the policy sees the e of the true physics with these values put in, e.g. mu_obj=1.2
     mass_scale=0.6 tells it "grippy and light" whatever the episode is (needs e_mode 'true')."""
@@ -157,6 +203,9 @@ class EvalSpec:
         claim_fixed, claim_ranges = parse_physics(self.e_claim)
         if claim_ranges:
             raise ValueError(f"eval.e_claim takes fixed values (name=value), got ranges for {sorted(claim_ranges)}")
+        parse_drift(self.drift)
+        if self.e_mode == "estimated" and self.e_noise:
+            raise ValueError("eval.e_noise applies to a given e, not to e_mode 'estimated'")
         if claim_fixed and self.e_mode != "true":
             raise ValueError(f"eval.e_claim needs e_mode 'true', got {self.e_mode!r}")
         fixed, ranges = parse_physics(self.physics)
@@ -262,6 +311,7 @@ def run_episodes(policy, env, spec: EvalSpec, progress: bool = False, desc: str 
     from adaptgrasp.sim.episodes import ModelPolicy, run_episode
 
     cells = spec.cells()
+    drift = parse_drift(spec.drift)
     records = []
     agent = policy if hasattr(policy, "act") else ModelPolicy(policy)
     bar = tqdm(total=len(cells) * spec.episodes, disable=not progress, desc=desc, unit="ep")
@@ -274,7 +324,10 @@ def run_episodes(policy, env, spec: EvalSpec, progress: bool = False, desc: str 
                     seen.append(obs)  # the reset's observation
                 seen.append(next_obs)
 
-            record, first = run_episode(env, agent, spec.seed + i, {"physics": forced} if forced else None, keep)
+            options = {"physics": forced} if forced else {}
+            if drift is not None:
+                options["drift"] = drift_option(drift, spec.seed + i, env.unwrapped.config.physics_ranges)
+            record, first = run_episode(env, agent, spec.seed + i, options or None, keep)
             records.append({
                 "cell": c, "cell_physics": forced, **record, "tail_motion": round(_tail_motion(list(seen)), 6),
                 "e": [round(float(v), 5) for v in first["e_true"]],
@@ -283,6 +336,7 @@ def run_episodes(policy, env, spec: EvalSpec, progress: bool = False, desc: str 
                 "object_family": env.unwrapped.target.family,
                 "object_extents": [round(float(v), 5) for v in env.unwrapped.target.extents],
                 "camera": _camera(first),
+                **({"drift": first["drift"]} if "drift" in first else {}),
             })
             bar.update()
     bar.close()
@@ -379,10 +433,22 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
     import torch
 
     torch.set_num_threads(1)  # one observation at a time: more threads only contend with parallel evaluations
+    shift = {"noise": spec.e_noise, "mode": spec.e_mode, "seed": spec.seed, "claim": parse_physics(spec.e_claim)[0]}
+    module = None
+    if spec.e_mode == "estimated":
+        from adaptgrasp.learning import adapt
+
+        if config.variant != "latent_hist":
+            raise ValueError(f"eval.e_mode 'estimated' needs a latent_hist run, got a {config.variant} run")
+        module = adapt.AdaptationModule.load(run / adapt.MODULE_DIR)
+        shift["mode"] = "true"
+
+    def inner(env):
+        shifted = ContextShift(env, **shift)
+        return shifted if module is None else adapt.EstimatedContext(shifted, module, adapt.step_size(env))
+
     policy = load_policy(run, step)
-    env = make_variant_env(**run_env_kwargs(config, base.replace(**spec.task_overrides(base))),
-                           inner=lambda e: ContextShift(e, spec.e_noise, spec.e_mode, spec.seed,
-                                                        parse_physics(spec.e_claim)[0]))
+    env = make_variant_env(**run_env_kwargs(config, base.replace(**spec.task_overrides(base))), inner=inner)
     skipped = env.unwrapped.skipped_meshes
     try:
         records = run_episodes(policy, env, spec, progress)

@@ -12,10 +12,10 @@ from typing import Literal
 from adaptgrasp.checks import require_ints
 from adaptgrasp.sim import rewards
 
-VARIANTS = ("latent", "latent_env", "visual", "state", "state_blind")
+VARIANTS = ("latent", "latent_env", "visual", "state", "state_blind", "latent_hist")
 """Observation variants (paper Sec. 7.1, plus the privileged `state` reference and `state_blind`, the same without
 e); see learning.variants."""
-VARIANT_ORDER = ("latent_env", "latent", "visual", "state", "state_blind")
+VARIANT_ORDER = ("latent_env", "latent_hist", "latent", "visual", "state", "state_blind")
 """The order of variants in reports: latent_env first, so paired differences read "latent_env - latent"."""
 E_SCALE = 0.25
 """latent_env's default factor on e at the networks' input (TrainConfig.e_scale)."""
@@ -68,8 +68,9 @@ class TrainConfig:
     settings (8 environments, 0.5 updates per environment step, tau 0.01), annealed learning rate and entropy
     targets, and the benchmark's reward terms."""
 
-    variant: Literal["latent", "latent_env", "visual", "state", "state_blind"] = "latent_env"
-    """latent [z_0||p_t], latent_env [z_0||p_t||e], visual (CNN), state (privileged), state_blind (no e)."""
+    variant: Literal["latent", "latent_env", "visual", "state", "state_blind", "latent_hist"] = "latent_env"
+    """latent [z_0||p_t], latent_env [z_0||p_t||e], visual (CNN), state (privileged), state_blind (no e),
+    latent_hist (latent's z_0 with e; then `adaptgrasp adapt`)."""
     seed: int = 0
     total_steps: int = 300_000
     """Environment steps (summed over the environments)."""
@@ -138,7 +139,7 @@ class TrainConfig:
             raise ValueError(f"train.net_arch must be positive layer widths, got {self.net_arch!r}")
         if self.e_scale is not None and not (0 < self.e_scale <= 10):
             raise ValueError(f"train.e_scale must lie in (0, 10] (or be None), got {self.e_scale}")
-        if self.input_e_scale != 1.0 and self.variant not in ("latent_env", "state"):
+        if self.input_e_scale != 1.0 and self.variant not in ("latent_env", "latent_hist", "state"):
             raise ValueError(f"train.e_scale {self.e_scale} is for the latent_env and state variants only (the others "
                              "have no e in their observation)")
         v = self.visual
@@ -165,11 +166,13 @@ class TrainConfig:
         """The factor on e at the networks' input: e_scale, or the variant's default."""
         if self.e_scale is not None:
             return self.e_scale
-        return E_SCALE if self.variant == "latent_env" else 1.0
+        return E_SCALE if self.variant in ("latent_env", "latent_hist") else 1.0
 
     @property
     def encoder_artifact(self) -> str | None:
         """The grammar artifact z_0 comes from (None: the variant has no z_0)."""
+        if self.variant == "latent_hist":  # no e at deployment, so z_0 must not depend on it
+            return "latent"
         return self.variant if self.variant in ("latent", "latent_env") else None
 
     def task_config(self):

@@ -303,7 +303,7 @@ def train(out_dir, config: TrainConfig = TrainConfig(), resume: bool = False, pr
                              "(only --total-steps may change, to extend a run)")
     elif resume and out.exists() and any(out.iterdir()):
         raise ValueError(f"{out} has no config.json: not a training run folder")
-    if config.variant in ("latent", "latent_env"):
+    if config.encoder_artifact is not None:
         from adaptgrasp.learning.variants import grammar_artifact
 
         grammar_artifact(config.grammar, config.encoder_artifact)  # a clear error now, not in a worker process

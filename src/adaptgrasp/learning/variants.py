@@ -1,4 +1,4 @@
-"""The observation variants of paper Sec. 7.1 as wrappers over GraspLift-v0 (all computed once per episode at reset).
+"""The observation variants of paper Sec. 7.1 as wrappers over GraspLift-v0 (z_0 and the image once per episode, at reset).
 
 - `latent`     (32 + d_p): [z_0 || p_t], z_0 from the frozen grammar encoder whose fusion model never saw e
   (Eq. obs_latent);
@@ -9,7 +9,9 @@
   || object extents (3) || nominal mass || gripper parameters (6) || e || finger gap, TCP height (|| set-point error)
   || object - TCP velocity (3, per control step)], lengths in decimetres like p_t: what the latent code should
   ideally carry (a task with more entries of e adds them);
-- `state_blind` (22, 25): the same without e (a perfect state estimate, no context).
+- `state_blind` (22, 25): the same without e (a perfect state estimate, no context);
+- `latent_hist` (32 + d_p + d_e): [z_0 || p_t || e] with `latent`'s z_0 (its fusion never saw e), trained on the true e
+  (RMA's phase 1) and deployed with e estimated from the episode's history (`learning.adapt`, phase 2).
 
 p_t is the only part of every vector that the variant lets change within an episode: the object - TCP displacement
 and the task's proprioception (d_p = 8 by default: 40 / 48-D), the finger gap and the TCP height (the "joint
@@ -86,10 +88,10 @@ class LatentObservation(gym.Wrapper):
         d = encoder.d_z0 + _p_size(env) + (env.observation_space["e"].shape[0] if with_env else 0)
         self.observation_space = spaces.Box(-np.inf, np.inf, (d,), dtype=np.float32)
         self._z0 = None
-        self._e = None
 
     def _observe(self, obs) -> np.ndarray:
-        parts = [self._z0, execution_state(obs)] + ([self._e] if self.with_env else [])
+        # e as the task (or a wrapper inside this one: context shift, the adaptation module) gives it at each step
+        parts = [self._z0, execution_state(obs)] + ([np.asarray(obs["e"], np.float32)] if self.with_env else [])
         return np.concatenate(parts).astype(np.float32)
 
     def reset(self, **kwargs):
@@ -103,7 +105,7 @@ class LatentObservation(gym.Wrapper):
             codes = self.encoder.encode_voxels(np.zeros((r, r, r), bool), float(env.target.nominal_mass),
                                                env.gripper, info["q0"], info["e"])
             info["snapshot_empty"] = True
-        self._z0, self._e = codes["z_0"], np.asarray(obs["e"], np.float32)
+        self._z0 = codes["z_0"]
         return self._observe(obs), info
 
     def step(self, action):
@@ -205,7 +207,8 @@ _ENCODERS: dict = {}
 
 class ContextShift(gym.Wrapper):
     """Changes the e the policy sees (observation and the reset info the encoder reads); the true e stays in
-    info["e_true"]."""
+    info["e_true"]. Mode 'true' passes the task's e at every step (with the episode's noise draw added), so it follows
+    a drifting context; 'reset' holds the e of the reset all episode; 'stale', 'zero' and a claim hold their e too."""
 
     def __init__(self, env, noise: float, mode: str, seed: int, claim: dict[str, float] | None = None):
         super().__init__(env)
@@ -213,6 +216,7 @@ class ContextShift(gym.Wrapper):
         self.rng = np.random.default_rng(seed)
         self._previous = None
         self._seen = None
+        self._offset = None
 
     def _shifted(self, e: np.ndarray) -> np.ndarray:
         if self.mode == "zero":
@@ -226,22 +230,27 @@ class ContextShift(gym.Wrapper):
             seen, _ = normalize(base.params.replace(**self.claim), base.config.normalization_ranges)
         else:
             seen = e
-        if self.noise > 0:
-            seen = np.clip(seen + self.rng.normal(0.0, self.noise, e.shape), -1.0, 1.0)
         return np.asarray(seen, np.float32)
+
+    def _seen_now(self, e: np.ndarray) -> np.ndarray:
+        seen = e if self.mode == "true" and not self.claim else self._seen
+        return np.asarray(np.clip(seen + self._offset, -1.0, 1.0) if self.noise > 0 else seen, np.float32)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         true = np.asarray(info["e"], np.float32)
         self._seen = self._shifted(true)
+        self._offset = self.rng.normal(0.0, self.noise, true.shape) if self.noise > 0 else 0.0
         self._previous = true
-        info["e_true"], info["e"] = true, self._seen.copy()
-        return {**obs, "e": self._seen.copy()}, info
+        seen = self._seen_now(true)
+        info["e_true"], info["e"] = true, seen.copy()
+        return {**obs, "e": seen}, info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        info["e_true"], info["e"] = info["e"], self._seen.copy()
-        return {**obs, "e": self._seen.copy()}, reward, terminated, truncated, info
+        seen = self._seen_now(np.asarray(info["e"], np.float32))
+        info["e_true"], info["e"] = info["e"], seen.copy()
+        return {**obs, "e": seen}, reward, terminated, truncated, info
 
 
 def _encoder(path: Path):
@@ -261,6 +270,8 @@ def variant_task_config(variant: str, config: TaskConfig | None = None) -> TaskC
     _check_variant(variant)
     if variant in ("state", "state_blind"):
         return config.replace(proprioception=True, snapshot=False)
+    if variant == "latent_hist":  # the adaptation module reads the wrist and jaw forces (the policy does not)
+        return config.replace(snapshot=True, force_sensing=True)
     return config.replace(snapshot=True)
 
 
@@ -284,4 +295,6 @@ def make_variant_env(variant: str, task: TaskConfig | None = None, grammar_dir: 
         return VisualObservation(env, image_size)
     if grammar_dir is None:
         raise ValueError(f"variant {variant!r} needs grammar_dir (a finished `adaptgrasp grammar fit` folder)")
-    return LatentObservation(env, _encoder(grammar_artifact(grammar_dir, variant)), with_env=variant == "latent_env")
+    artifact = "latent" if variant == "latent_hist" else variant  # latent_hist: z_0 that needs no e
+    return LatentObservation(env, _encoder(grammar_artifact(grammar_dir, artifact)),
+                             with_env=variant in ("latent_env", "latent_hist"))

@@ -14,6 +14,10 @@ Randomizations (every reset; all drawn from one numpy Generator derived from (se
     - clutter: `clutter` distractor objects from the same pool;
     - sensor: camera jitter and image noise of `TaskConfig.sensor`.
     `reset(options={"physics": {...}, "object": "box/3", "gripper": 7})` forces any of them.
+    - drift: `reset(options={"drift": {"parameter": "mass_scale", "to": 3.0, "start": 10, "ramp": 5}})` moves one
+      entry of the physics linearly within the episode (a payload taken on, a friction that changes, a gravity ramp);
+      e follows it at every step, and the reset's info records it. A drifting mass keeps the crushing force the
+      target had at reset (the load changes, not the material).
 
 Success and failure (`info["failure"]`, None while running or on success)
     success: object >= `lift_height` above its resting height while both pads hold it, `success_hold_steps` steps in a
@@ -216,9 +220,10 @@ class GraspLiftEnv(gym.Env):
 
     def _reset(self, base_seed: int, episode: int, options: dict | None):
         options = dict(options or {})
-        unknown = sorted(set(options) - {"physics", "object", "gripper"})
+        unknown = sorted(set(options) - {"physics", "object", "gripper", "drift"})
         if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; accepted: ['gripper', 'object', 'physics']")
+            raise ValueError(f"unknown reset option(s) {unknown}; accepted: ['drift', 'gripper', 'object', 'physics']")
+        drift = self._check_drift(options.get("drift"))
         rng = np.random.default_rng([base_seed, episode])
         cfg = self.config
 
@@ -276,7 +281,9 @@ class GraspLiftEnv(gym.Env):
         self.params, self.target, self.gripper = params, target, gripper
         self.e, saturated = phys.normalize(params, cfg.normalization_ranges)
         self.e_saturated = {n: bool(s) for n, s in zip(self.context_names, saturated)}
-        self._crushing_force = params.crushing_force  # inf: unbreakable
+        self._crushing_force = params.crushing_force  # inf: unbreakable; a drifting mass leaves the material as it was
+        self._drift = None if drift is None else {**drift, "from": float(getattr(params, drift["parameter"]))}
+        self._scratch = None
         self._crushed = False
         self._touched = False
         self._rest_pos = data.xpos[handles.target_body].copy()
@@ -358,6 +365,8 @@ class GraspLiftEnv(gym.Env):
             raise ValueError(f"action must be finite, got {act}")
         act = [min(max(v, -1.0), 1.0) for v in act]
         cfg, model, data = self.config, self.model, self.data
+        if self._drift is not None:
+            self._follow_drift()
 
         # Python floats, not numpy: a handful of scalars per step, where numpy's per-call cost dominates.
         tcp = data.qpos[self._arm_slice].tolist()
@@ -546,6 +555,43 @@ class GraspLiftEnv(gym.Env):
             reading = reading + self._force_rng.normal(0.0, scale)
         return reading.astype(np.float32)
 
+    def _check_drift(self, drift: dict | None) -> dict | None:
+        """A reset's drift option: {"parameter": an entry of e (not crush_strength), "to": its value at the end,
+        "start": the step (0-based) whose physics first differ, "ramp": steps over which it moves linearly (0: a step
+        change)}."""
+        if drift is None:
+            return None
+        if not isinstance(drift, dict) or set(drift) - {"parameter", "to", "start", "ramp"} or "parameter" not in drift \
+                or "to" not in drift:
+            raise ValueError("options['drift'] must be a dict with 'parameter' and 'to', and optionally 'start' and "
+                             f"'ramp', got {drift!r}")
+        name = drift["parameter"]
+        drifting = [n for n in self.context_names if n != "crush_strength"]
+        if name not in drifting:
+            raise ValueError(f"drift parameter must be one of {drifting}, got {name!r}")
+        drift = {"parameter": name, "to": float(drift["to"]), "start": drift.get("start", 0), "ramp": drift.get("ramp", 0)}
+        phys.check_params(phys.NOMINAL.replace(**{name: drift["to"]}))
+        for key in ("start", "ramp"):
+            value = drift[key]
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= self.config.horizon:
+                raise ValueError(f"drift {key} must be an integer in [0, horizon={self.config.horizon}], got {value!r}")
+        return drift
+
+    def _follow_drift(self) -> None:
+        """The drifting parameter's value for the step about to be taken, written into the model when it moved."""
+        d = self._drift
+        share = min(max((self._steps - d["start"] + 1) / (d["ramp"] + 1), 0.0), 1.0)
+        value = d["from"] + (d["to"] - d["from"]) * share
+        if value == getattr(self.params, d["parameter"]):
+            return
+        self.params = self.params.replace(**{d["parameter"]: value})
+        if self._scratch is None:  # mj_setConst works on a data of its own: this episode's state stays untouched
+            self._scratch = mujoco.MjData(self.model)
+        phys.apply(self.model, self._scratch, self.handles.physics, self.params)
+        self._physics_dict = self.params.to_dict()
+        self.e, saturated = phys.normalize(self.params, self.config.normalization_ranges)
+        self.e_saturated = {n: bool(s) for n, s in zip(self.context_names, saturated)}
+
     def _info(self, state: dict, terms, reset: bool = False) -> dict:
         info = {
             "success": bool(state["success"]),
@@ -561,6 +607,8 @@ class GraspLiftEnv(gym.Env):
             "elapsed_steps": self._steps,
         }
         if reset:
+            if self._drift is not None:
+                info["drift"] = dict(self._drift)
             info["q0"] = self.q0.copy()
             info["gripper_params"] = self.gripper.normalized()
             info["tcp_start"] = self._setpoint[:3].copy()
