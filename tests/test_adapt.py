@@ -57,7 +57,7 @@ def test_the_estimate_at_step_t_reads_no_later_step():
     size = step_size(env)
     windows = []
     for tail in (-1.0, 1.0):
-        wrapper = EstimatedContext(env, None, size, record=True)
+        wrapper = EstimatedContext(env, None, record=True)
         obs, _ = wrapper.reset(seed=3)
         assert np.allclose(wrapper.collected[0][0][-size:], step_features(obs, np.zeros(5)))
         for t in range(10):
@@ -77,7 +77,7 @@ def test_the_policy_sees_the_estimate_and_the_info_keeps_the_true_e(space_gramma
 
     def inner(env):
         module = AdaptationModule(ModuleConfig(step_size=step_size(env), d_e=9))
-        holder["wrapper"] = EstimatedContext(env, module, step_size(env))
+        holder["wrapper"] = EstimatedContext(env, module)
         return holder["wrapper"]
 
     env = make_variant_env("latent_hist", SPACE_TASK, grammar_dir=str(space_grammar), inner=inner)
@@ -136,3 +136,26 @@ def test_adapt_and_estimated_eval_refuse_a_run_of_another_variant(tmp_path, tiny
         evaluate_run(run, tmp_path / "eval", EvalSpec(episodes=1, e_mode="estimated"), progress=False)
     with pytest.raises(ValueError, match="e_noise applies to a given e"):
         EvalSpec(e_mode="estimated", e_noise=0.1)
+
+
+def test_latent_window_reads_z0_p_and_the_history_window_and_no_e(space_grammar):
+    """The end-to-end baseline: the same window the module reads, in the observation, and no e anywhere."""
+    env = make_variant_env("latent_window", SPACE_TASK, grammar_dir=str(space_grammar))
+    size = step_size(env)
+    obs, info = env.reset(seed=5)
+    assert obs.shape == (32 + 8 + 20 * size,) and size == 8 + 8 + 5 + 1
+    assert np.all(obs[40:-size] == 0) and obs[-1] == 1.0  # before the first step the window is padding
+    action = np.full(5, 0.5, np.float32)
+    obs, *_ = env.step(action)
+    assert np.allclose(obs[-size:][16:21], action) and np.allclose(obs[-2 * size:-size][-1], 1.0)
+    env.close()
+
+
+def test_latent_window_trains(tmp_path, space_grammar):
+    from adaptgrasp.learning.train import train
+
+    summary = train(tmp_path / "run", TrainConfig(
+        variant="latent_window", total_steps=200, n_envs=2, gradient_steps=1, learning_starts=100, batch_size=32,
+        buffer_size=1_000, net_arch=(16, 16), eval_every=200, eval_episodes=1, checkpoint_every=200, demo_episodes=0,
+        grammar=str(space_grammar), task=TaskOptions(id=SPACE)), progress=False)
+    assert summary["steps"] == 200 and summary["variant"] == "latent_window"

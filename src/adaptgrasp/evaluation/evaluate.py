@@ -445,7 +445,7 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
 
     def inner(env):
         shifted = ContextShift(env, **shift)
-        return shifted if module is None else adapt.EstimatedContext(shifted, module, adapt.step_size(env))
+        return shifted if module is None else adapt.EstimatedContext(shifted, module)
 
     policy = load_policy(run, step)
     env = make_variant_env(**run_env_kwargs(config, base.replace(**spec.task_overrides(base))), inner=inner)

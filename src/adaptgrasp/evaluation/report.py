@@ -28,7 +28,8 @@ from adaptgrasp.metrics import (
 )
 
 VARIANT_TITLES = {"latent_env": "Latent+Env", "latent": "Latent-only", "visual": "One-shot visual",
-                  "state": "State (privileged)", "state_blind": "State (privileged, no e)"}
+                  "state": "State (privileged)", "state_blind": "State (privileged, no e)",
+                  "latent_hist": "Latent+estimated e (RMA)", "latent_window": "Latent+history (no e)"}
 COLUMNS = ("steps", "S_max", "S_final_smoothed", "S_mean_last_10pct", "N_first_0.95", "N_0.95_W50k",
            "N_0.95_W200k", "R_final")
 

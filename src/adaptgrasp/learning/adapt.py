@@ -126,21 +126,47 @@ class AdaptationModule:
         return module
 
 
-class EstimatedContext(gym.Wrapper):
+class HistoryWindow(gym.Wrapper):
+    """Adds obs["history"]: the flattened window of the last `history` steps' x_s (the module docstring), which the
+    estimate at this step, or a policy that reads its history end to end (`latent_window`), may use."""
+
+    def __init__(self, env, history: int = HISTORY):
+        super().__init__(env)
+        self.history = History(step_size(env), history)
+        self.observation_space = gym.spaces.Dict({
+            **env.observation_space.spaces,
+            "history": gym.spaces.Box(-np.inf, np.inf, (history * step_size(env),), dtype=np.float32)})
+
+    def _observe(self, obs: dict, info: dict, window: np.ndarray) -> tuple[dict, dict]:
+        return {**obs, "history": window}, info
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.history.clear()
+        window = self.history.push(step_features(obs, np.zeros(self.action_space.shape, np.float32)))
+        return self._observe(obs, info, window)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        window = self.history.push(step_features(obs, np.clip(action, -1.0, 1.0)))
+        obs, info = self._observe(obs, info, window)
+        return obs, reward, terminated, truncated, info
+
+
+class EstimatedContext(HistoryWindow):
     """Puts the module's e_hat_t where the task's observation (and its reset info) has e; the true e stays in
     info["e_true"], the estimate in info["e_estimate"]. act_on_true keeps the true e in the observation (DAgger's
     expert rollouts) while still estimating. Every step's (window, true e) is appended to `collected` when
     `record` is set."""
 
-    def __init__(self, env, module: AdaptationModule | None, step_size: int, act_on_true: bool = False,
-                 record: bool = False, history: int = HISTORY):
-        super().__init__(env)
+    def __init__(self, env, module: AdaptationModule | None, act_on_true: bool = False, record: bool = False,
+                 history: int = HISTORY):
+        super().__init__(env, history)
+        self.observation_space = env.observation_space  # e replaced, no window added
         self.module, self.act_on_true, self.record = module, act_on_true, record
-        self.history = History(step_size, history)
         self.collected: list[tuple[np.ndarray, np.ndarray]] = []
-        self._true = None
 
-    def _replace(self, obs: dict, info: dict, window: np.ndarray) -> tuple[dict, dict]:
+    def _observe(self, obs: dict, info: dict, window: np.ndarray) -> tuple[dict, dict]:
         true = np.asarray(info.get("e_true", info["e"]), np.float32)
         estimate = self.module.estimate(window) if self.module is not None else np.zeros_like(true)
         if self.record:
@@ -148,18 +174,6 @@ class EstimatedContext(gym.Wrapper):
         seen = true if self.act_on_true else estimate
         info = {**info, "e_true": true, "e_estimate": estimate, "e": seen.copy()}
         return {**obs, "e": seen.copy()}, info
-
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        self.history.clear()
-        window = self.history.push(step_features(obs, np.zeros(self.action_space.shape, np.float32)))
-        return self._replace(obs, info, window)
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        window = self.history.push(step_features(obs, np.clip(action, -1.0, 1.0)))
-        obs, info = self._replace(obs, info, window)
-        return obs, reward, terminated, truncated, info
 
 
 def step_size(env) -> int:
@@ -269,7 +283,7 @@ def adapt(run_dir, config: AdaptConfig = AdaptConfig(), resume: bool = False, pr
     holder = {}
 
     def inner(env):
-        holder["wrapper"] = EstimatedContext(env, None, step_size(env), record=True)
+        holder["wrapper"] = EstimatedContext(env, None, record=True)
         return holder["wrapper"]
 
     env = make_variant_env(**run_env_kwargs(train_config), inner=inner)

@@ -12,10 +12,10 @@ from typing import Literal
 from adaptgrasp.checks import require_ints
 from adaptgrasp.sim import rewards
 
-VARIANTS = ("latent", "latent_env", "visual", "state", "state_blind", "latent_hist")
+VARIANTS = ("latent", "latent_env", "visual", "state", "state_blind", "latent_hist", "latent_window")
 """Observation variants (paper Sec. 7.1, plus the privileged `state` reference and `state_blind`, the same without
 e); see learning.variants."""
-VARIANT_ORDER = ("latent_env", "latent_hist", "latent", "visual", "state", "state_blind")
+VARIANT_ORDER = ("latent_env", "latent_hist", "latent_window", "latent", "visual", "state", "state_blind")
 """The order of variants in reports: latent_env first, so paired differences read "latent_env - latent"."""
 E_SCALE = 0.25
 """latent_env's default factor on e at the networks' input (TrainConfig.e_scale)."""
@@ -68,9 +68,10 @@ class TrainConfig:
     settings (8 environments, 0.5 updates per environment step, tau 0.01), annealed learning rate and entropy
     targets, and the benchmark's reward terms."""
 
-    variant: Literal["latent", "latent_env", "visual", "state", "state_blind", "latent_hist"] = "latent_env"
+    variant: Literal["latent", "latent_env", "visual", "state", "state_blind", "latent_hist",
+                     "latent_window"] = "latent_env"
     """latent [z_0||p_t], latent_env [z_0||p_t||e], visual (CNN), state (privileged), state_blind (no e),
-    latent_hist (latent's z_0 with e; then `adaptgrasp adapt`)."""
+    latent_hist (latent's z_0 with e; then `adaptgrasp adapt`), latent_window (its history, no e)."""
     seed: int = 0
     total_steps: int = 300_000
     """Environment steps (summed over the environments)."""
@@ -171,7 +172,7 @@ class TrainConfig:
     @property
     def encoder_artifact(self) -> str | None:
         """The grammar artifact z_0 comes from (None: the variant has no z_0)."""
-        if self.variant == "latent_hist":  # no e at deployment, so z_0 must not depend on it
+        if self.variant in ("latent_hist", "latent_window"):  # no e at deployment: z_0 must not depend on it
             return "latent"
         return self.variant if self.variant in ("latent", "latent_env") else None
 

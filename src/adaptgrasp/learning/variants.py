@@ -11,7 +11,9 @@
   ideally carry (a task with more entries of e adds them);
 - `state_blind` (22, 25): the same without e (a perfect state estimate, no context);
 - `latent_hist` (32 + d_p + d_e): [z_0 || p_t || e] with `latent`'s z_0 (its fusion never saw e), trained on the true e
-  (RMA's phase 1) and deployed with e estimated from the episode's history (`learning.adapt`, phase 2).
+  (RMA's phase 1) and deployed with e estimated from the episode's history (`learning.adapt`, phase 2);
+- `latent_window` (32 + d_p + 20 x 22 on the space task): [z_0 || p_t || the window of the last 20 steps' sensing and
+  actions that latent_hist's module reads], no e: history-conditioned SAC, end to end.
 
 p_t is the only part of every vector that the variant lets change within an episode: the object - TCP displacement
 and the task's proprioception (d_p = 8 by default: 40 / 48-D), the finger gap and the TCP height (the "joint
@@ -80,18 +82,21 @@ class LatentObservation(gym.Wrapper):
 
     def __init__(self, env: GraspLiftEnv, encoder, with_env: bool):
         super().__init__(env)
+        self.with_history = "history" in env.observation_space.spaces  # latent_window's (learning.adapt.HistoryWindow)
         n_e, d_e = env.observation_space["e"].shape[0], encoder.fusion.config.d_e
         if n_e != d_e:
             raise ValueError(f"the grammar encoder reads a context e of {d_e} entries and this task's has {n_e}: fit "
                              f"the grammar on the task (`adaptgrasp grammar fit --task ...`) and pass its folder")
         self.encoder, self.with_env = encoder.freeze(), with_env
         d = encoder.d_z0 + _p_size(env) + (env.observation_space["e"].shape[0] if with_env else 0)
+        d += env.observation_space["history"].shape[0] if self.with_history else 0
         self.observation_space = spaces.Box(-np.inf, np.inf, (d,), dtype=np.float32)
         self._z0 = None
 
     def _observe(self, obs) -> np.ndarray:
         # e as the task (or a wrapper inside this one: context shift, the adaptation module) gives it at each step
         parts = [self._z0, execution_state(obs)] + ([np.asarray(obs["e"], np.float32)] if self.with_env else [])
+        parts += [obs["history"]] if self.with_history else []
         return np.concatenate(parts).astype(np.float32)
 
     def reset(self, **kwargs):
@@ -270,7 +275,7 @@ def variant_task_config(variant: str, config: TaskConfig | None = None) -> TaskC
     _check_variant(variant)
     if variant in ("state", "state_blind"):
         return config.replace(proprioception=True, snapshot=False)
-    if variant == "latent_hist":  # the adaptation module reads the wrist and jaw forces (the policy does not)
+    if variant in ("latent_hist", "latent_window"):  # their history holds the wrist and jaw forces
         return config.replace(snapshot=True, force_sensing=True)
     return config.replace(snapshot=True)
 
@@ -295,6 +300,10 @@ def make_variant_env(variant: str, task: TaskConfig | None = None, grammar_dir: 
         return VisualObservation(env, image_size)
     if grammar_dir is None:
         raise ValueError(f"variant {variant!r} needs grammar_dir (a finished `adaptgrasp grammar fit` folder)")
-    artifact = "latent" if variant == "latent_hist" else variant  # latent_hist: z_0 that needs no e
+    if variant == "latent_window":
+        from adaptgrasp.learning.adapt import HistoryWindow
+
+        env = HistoryWindow(env)
+    artifact = "latent" if variant in ("latent_hist", "latent_window") else variant  # z_0 that needs no e
     return LatentObservation(env, _encoder(grammar_artifact(grammar_dir, artifact)),
                              with_env=variant in ("latent_env", "latent_hist"))
