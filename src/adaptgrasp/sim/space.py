@@ -23,9 +23,10 @@ Mechanisms (each physical, none reads e; chosen by measurement: `benchmarks/resu
       squeeze and a heavy one at high gravity needs a squeeze that crushes a light one, so no single squeeze serves
       the distribution. (With a crushing force independent of the mass, a blind squeeze matches an aware one wherever
       every context stays solvable: `benchmarks/results/squeeze_window_bound.json`.)
-    - A time budget: the horizon is 36 control steps (1.8 s, a capture window), which a full-speed lift meets and a
-      slow one, whose gentler onset would lower the hold the squeeze must give, mostly does not (a lift at 0.3 of
-      full speed needs a median 36 steps).
+    - A time budget: the horizon is 30 control steps (1.5 s, a capture window), which a full-speed lift meets and a
+      slow one, whose gentler onset would lower the hold the squeeze must give, mostly does not. At 36 steps a blind
+      lift at 0.3 of full speed still finished (0.807 of 300 episodes at 2 N) and the value of context was 0.136; at
+      30 it falls to 0.243 and the value to 0.196 (`benchmarks/results/context_value_space.json`, docs/space.md).
     - Floating away: a target that the gripper touched, not held, and that moved 5 cm from where it rested ends the
       episode (`floated_away`): at low gravity on a slippery table a push is not stopped by friction.
 
@@ -42,8 +43,9 @@ TASK_ID = "adaptgrasp/GraspLiftSpace-v0"
 TARGET_MASS = 0.1
 """Nominal mass (kg) of every target of the space family."""
 FLOAT_AWAY = 0.05
-HORIZON = 36
 """Distance (m) from its rest position at which a touched, unheld target has floated away."""
+HORIZON = 30
+"""Control steps per episode (1.5 s): the time budget of the module docstring."""
 
 SPACE_TASK = TaskConfig(
     physics_ranges=phys.SPACE_RANGES,
