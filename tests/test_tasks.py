@@ -92,8 +92,9 @@ def test_the_space_preset_trains_and_fits_on_the_space_task(tmp_path):
 
     work = plan("space", tmp_path)
     assert work["fit"].data.task == SPACE
-    assert {c.variant for _, c in work["runs"]} == {"latent_env", "latent", "state", "state_blind"}
-    assert all(c.task.id == SPACE and c.total_steps == 300_000 for _, c in work["runs"]) and len(work["runs"]) == 12
+    assert {c.variant for _, c in work["runs"]} == {"latent_env", "latent", "latent_hist", "latent_window", "state",
+                                                   "state_blind"}
+    assert all(c.task.id == SPACE and c.total_steps == 300_000 for _, c in work["runs"]) and len(work["runs"]) == 18
     assert all(c.task_config().reward_weights["lift_speed"] == 0.0 for _, c in work["runs"])
     assert plan("default", tmp_path)["fit"].data == DatasetConfig()  # GraspLift-v0's fit is unchanged
 

@@ -303,8 +303,8 @@ class Report:
 class Reproduce:
     """The main job: build what is missing (grammar artifacts), train every variant of a preset over its seeds, write
     the report; resumes where it stopped. Presets: smoke (every stage in minutes), default (latent_env and latent x 3
-    seeds at 300k steps on the recommended configuration), space (latent_env, latent, state and state_blind x 3 seeds
-    at 300k on adaptgrasp/GraspLiftSpace-v0), everyday (default's runs on flat, thin, small and irregular shapes
+    seeds at 300k steps on the recommended configuration), space (latent_env, latent, latent_hist with its phase 2,
+    latent_window, state and state_blind x 3 seeds at 300k on adaptgrasp/GraspLiftSpace-v0), everyday (default's runs on flat, thin, small and irregular shapes
     too), paper (the paper's budgets, one seed each)."""
 
     preset: Literal["smoke", "default", "space", "everyday", "paper"] = "default"

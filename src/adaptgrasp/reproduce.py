@@ -61,15 +61,15 @@ PRESETS = {
                     "update several times dearer)",
     ),
     "space": Preset(
-        variants=("latent_env", "latent", "state", "state_blind"), seeds=(0, 1, 2),
+        variants=("latent_env", "latent", "latent_hist", "latent_window", "state", "state_blind"), seeds=(0, 1, 2),
         steps={v: 300_000 for v in VARIANTS},
-        # No charge for lifting fast: the 36-step budget fails slow lifts. With GraspLift-v0's lift_speed -3,
+        # No charge for lifting fast: the time budget fails slow lifts. With GraspLift-v0's lift_speed -3,
         # insufficient_lift grew to half of latent_env's episodes (0.27 at 60-80k); at 0, 0.05 (latent_env seed 0,
         # benchmarks/results/space_learning_seed0.json).
         train={"reward": {"lift_speed": 0.0}}, grammar={}, task="adaptgrasp/GraspLiftSpace-v0",
         description="the paper's claim on the space family (Earth to near-microgravity, where knowing e decides the "
-                    "grasp): latent_env, latent and the privileged state with and without e, 3 seeds x 300k steps, "
-                    "with no lift-speed charge",
+                    "grasp): latent_env, latent, adaptation without e (latent_hist with its phase 2, latent_window) "
+                    "and the privileged state with and without e, 3 seeds x 300k steps, with no lift-speed charge",
     ),
     "everyday": Preset(
         variants=("latent_env", "latent"), seeds=(0, 1, 2),
@@ -219,6 +219,7 @@ def reproduce(preset: str = "default", out=None, variants=None, seeds=None, prog
     """Run a preset end to end; `parallel` training runs at a time (1: one after another, 2 torch threads)."""
     from adaptgrasp.evaluation.report import report
     from adaptgrasp.grammar.train import fit
+    from adaptgrasp.learning.adapt import MODULE_DIR, adapt
     from adaptgrasp.learning.train import train
 
     if not 1 <= parallel <= 8:
@@ -238,6 +239,9 @@ def reproduce(preset: str = "default", out=None, variants=None, seeds=None, prog
             train(run, config, resume=(run / "config.json").exists(), progress=progress)
     else:
         _train_parallel(todo, parallel, progress)
+    for run, config in work["runs"]:  # RMA's phase 2 of every latent_hist run (`adaptgrasp adapt`)
+        if config.variant == "latent_hist" and not (run / MODULE_DIR / "adapt.json").exists():
+            adapt(run, resume=(run / MODULE_DIR / "data.npz").exists(), progress=progress)
     report_dir = root / "report"
     report([r for r, _ in work["runs"]], report_dir, log_every=PRESETS[preset].log_every)
     return {"report": str(report_dir), "summary_md": (report_dir / "summary.md").read_text()}
