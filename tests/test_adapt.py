@@ -120,6 +120,13 @@ def test_both_phases_run_end_to_end_and_eval_reads_the_estimate(tmp_path, space_
     with pytest.raises(ValueError, match="already holds a finished adaptation module"):
         adapt(run, config, progress=False)
 
+    from adaptgrasp.evaluation.report import report
+
+    reported = report([run], tmp_path / "report", log_every=100)
+    assert reported["adaptation"][0]["success_on_estimate"] == result["validation"]["success_on_estimate"]
+    assert "## Adaptation without e" in (tmp_path / "report" / "summary.md").read_text()
+    assert (tmp_path / "report" / "estimate_error.png").exists()
+
     summary = evaluate_run(run, tmp_path / "eval", EvalSpec(episodes=2, e_mode="estimated"), progress=False)
     records = [json.loads(line) for line in (tmp_path / "eval" / "episodes.jsonl").read_text().splitlines()]
     assert summary["episodes"] == 2
@@ -142,7 +149,7 @@ def test_latent_window_reads_z0_p_and_the_history_window_and_no_e(space_grammar)
     """The end-to-end baseline: the same window the module reads, in the observation, and no e anywhere."""
     env = make_variant_env("latent_window", SPACE_TASK, grammar_dir=str(space_grammar))
     size = step_size(env)
-    obs, info = env.reset(seed=5)
+    obs, _ = env.reset(seed=5)
     assert obs.shape == (32 + 8 + 20 * size,) and size == 8 + 8 + 5 + 1
     assert np.all(obs[40:-size] == 0) and obs[-1] == 1.0  # before the first step the window is padding
     action = np.full(5, 0.5, np.float32)

@@ -202,9 +202,50 @@ def report(run_dirs, out_dir, window: int = 100, log_every: int = 1000, max_step
               "[bootstrap 95 % interval]; N_first_0.95: first logged step with S >= 0.95; N_0.95_W: sustained "
               "time-to-threshold (Eq. time_to_threshold) with sustain window W; R_final: mean return of the last "
               f"{window} episodes.\n")
+    adaptation = _adaptation(runs, out)
+    if adaptation:
+        result["adaptation"] = adaptation
+        write_json(out / "summary.json", result)
+        legend += "\n" + _adaptation_section(adaptation)
     write_atomic(out / "summary.md", "\n".join(lines) + "\n" + legend)
     _figure(per_variant, variants, out)
     return result
+
+
+def _adaptation(runs: list[Path], out: Path) -> list[dict]:
+    """Phase 2 of each latent_hist run that has one (`adaptgrasp adapt`): its validation, and the estimate's error
+    per entry of e against the step, averaged over the runs (estimate_error.png)."""
+    from adaptgrasp.learning.adapt import MODULE_DIR, error_figure
+
+    rows = []
+    for run in runs:
+        path = run / MODULE_DIR / "adapt.json"
+        if path.exists():
+            adapt = json.loads(path.read_text())
+            rows.append({"run": str(run), "seed": json.loads((run / "config.json").read_text())["seed"],
+                         "success_on_estimate": adapt["validation"]["success_on_estimate"],
+                         "episodes": adapt["validation"]["episodes"],
+                         "final_error": adapt["validation"]["final_error"],
+                         "error_by_step": adapt["validation"]["error_by_step"]})
+    if rows:
+        names = list(rows[0]["final_error"])
+        steps = min(len(r["error_by_step"]["step"]) for r in rows)
+        curve = {"step": rows[0]["error_by_step"]["step"][:steps],
+                 **{n: np.mean([r["error_by_step"][n][:steps] for r in rows], axis=0).tolist() for n in names}}
+        error_figure(curve, names, out / "estimate_error.png")
+    return rows
+
+
+def _adaptation_section(rows: list[dict]) -> str:
+    names = list(rows[0]["final_error"])
+    lines = ["## Adaptation without e (latent_hist, phase 2)", "",
+             ("The policy acting on the module's estimate, on its validation episodes, and the estimate's mean "
+              "|e_hat - e| at the episode's last step (estimate_error.png: against the step, mean over seeds)."), "",
+             "| seed | success on the estimate | " + " | ".join(names) + " |", "|" + "---|" * (len(names) + 2)]
+    for r in rows:
+        lines.append(f"| {r['seed']} | {r['success_on_estimate']:.3f} ({r['episodes']} episodes) | "
+                     + " | ".join(f"{r['final_error'][n]:.3f}" for n in names) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _band(traces: list[tuple[np.ndarray, np.ndarray]]):

@@ -339,13 +339,13 @@ def adapt(run_dir, config: AdaptConfig = AdaptConfig(), resume: bool = False, pr
     result = {"run": str(run), "config": asdict(config), "history": HISTORY, "iterations": history,
               "validation": {"episodes": config.validation_episodes, "success_on_estimate": float(np.mean(successes)),
                              "error_by_step": curve, "final_error": {n: curve[n][-1] for n in names}}}
-    _error_figure(curve, names, folder / "estimate_error.png")
+    error_figure(curve, names, folder / "estimate_error.png")
     write_json(folder / "adapt.json", result)
     state_path.unlink()
     return result
 
 
-def _error_figure(curve: dict, names: list[str], path: Path) -> None:
+def error_figure(curve: dict, names: list[str], path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
