@@ -4,6 +4,10 @@ on the same episodes (`adaptgrasp eval`, several seeds per arm averaged per epis
 interval (the episodes resampled together for all three arms). JSON on stdout.
 
     python benchmarks/scripts/gap_recovered.py --hist EVAL... --blind EVAL... --privileged EVAL...
+
+Under a drifting context (`eval --drift`) the same ratio is what the estimate recovers of what a stale e loses:
+--hist the `--e-mode estimated` evaluation, --blind `--e-mode reset` (e read at the reset), --privileged
+`--e-mode true` (e read at every step), all three of one policy on the same episodes.
 """
 
 import argparse
