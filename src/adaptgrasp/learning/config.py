@@ -70,8 +70,8 @@ class TrainConfig:
 
     variant: Literal["latent", "latent_env", "visual", "state", "state_blind", "latent_hist",
                      "latent_window"] = "latent_env"
-    """latent [z_0||p_t], latent_env [z_0||p_t||e], visual (CNN), state (privileged), state_blind (no e),
-    latent_hist (latent's z_0 with e; then `adaptgrasp adapt`), latent_window (its history, no e)."""
+    """The observation (`learning.variants`): state and state_blind are privileged, latent_hist is trained on e and
+    then told an estimate (`adaptgrasp adapt`)."""
     seed: int = 0
     total_steps: int = 300_000
     """Environment steps (summed over the environments)."""
