@@ -187,9 +187,11 @@ def step_size(env) -> int:
 class AdaptConfig:
     iterations: int = 4
     """DAgger iterations: the first rolls out on the true e, each later one on the current module's estimates."""
-    episodes: int = 250
-    """Rollout episodes per iteration."""
-    epochs: int = 40
+    episodes: int = 1000
+    """Rollout episodes per iteration. At 250 (40 epochs) the module memorized its episodes: training MSE 0.11-0.13,
+    validation error at the prior's level, and the policy did worse on its estimate than on e = 0 (seed 0); at 1000
+    (10 epochs) the mass's error falls from 0.47 to 0.25 once the lift starts (docs/adaptation.md)."""
+    epochs: int = 10
     """Passes over the aggregated data after each iteration."""
     validation_episodes: int = 200
     """Episodes (acting on the estimates) that measure the estimate's error per step and the success."""
