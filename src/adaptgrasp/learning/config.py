@@ -70,8 +70,7 @@ class TrainConfig:
 
     variant: Literal["latent", "latent_env", "visual", "state", "state_blind", "latent_hist",
                      "latent_window"] = "latent_env"
-    """The observation (`learning.variants`): state and state_blind are privileged, latent_hist is trained on e and
-    then told an estimate (`adaptgrasp adapt`)."""
+    """The observation (`learning.variants`)."""
     seed: int = 0
     total_steps: int = 300_000
     """Environment steps (summed over the environments)."""
