@@ -19,6 +19,7 @@ observation has e; `adaptgrasp eval RUN --e-mode estimated` uses it.
 
 from __future__ import annotations
 
+import io
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -102,8 +103,6 @@ class AdaptationModule:
 
     def save(self, folder) -> None:
         """module.pt and module.json, each written atomically."""
-        import io
-
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         buffer = io.BytesIO()
@@ -187,10 +186,9 @@ def step_size(env) -> int:
 class AdaptConfig:
     iterations: int = 4
     """DAgger iterations: the first rolls out on the true e, each later one on the current module's estimates."""
+    # Fewer episodes with more epochs memorized the episodes (docs/adaptation.md, "The first fit").
     episodes: int = 1000
-    """Rollout episodes per iteration. At 250 (40 epochs) the module memorized its episodes: training MSE 0.11-0.13,
-    validation error at the prior's level, and the policy did worse on its estimate than on e = 0 (seed 0); at 1000
-    (10 epochs) the mass's error falls from 0.47 to 0.25 once the lift starts (docs/adaptation.md)."""
+    """Rollout episodes per iteration."""
     epochs: int = 10
     """Passes over the aggregated data after each iteration."""
     validation_episodes: int = 200
@@ -266,6 +264,7 @@ def adapt(run_dir, config: AdaptConfig = AdaptConfig(), resume: bool = False, pr
 
     from adaptgrasp.learning.runs import load_policy, read_config
     from adaptgrasp.learning.variants import make_variant_env, run_env_kwargs
+    from adaptgrasp.sim.episodes import ModelPolicy, run_episode
 
     run = Path(run_dir)
     train_config = read_config(run)
@@ -314,14 +313,12 @@ def adapt(run_dir, config: AdaptConfig = AdaptConfig(), resume: bool = False, pr
                             "samples": int(sum(len(x) for x in xs)), "train_mse": round(loss, 5)})
             module.save(folder)
             write_json(folder / "iterations.json", history)
-            buffer = __import__("io").BytesIO()
+            buffer = io.BytesIO()
             np.savez(buffer, x=np.concatenate(xs), y=np.concatenate(ys), iterations_done=iteration + 1)
             write_atomic(state_path, buffer.getvalue())
         wrapper.module, wrapper.act_on_true, wrapper.record = module, False, False
         seeds = range(ADAPT_SEED + VALIDATION_OFFSET, ADAPT_SEED + VALIDATION_OFFSET + config.validation_episodes)
         errors, successes = [], []
-        from adaptgrasp.sim.episodes import ModelPolicy, run_episode
-
         agent = ModelPolicy(policy)
         for seed in seeds:
             steps = []
