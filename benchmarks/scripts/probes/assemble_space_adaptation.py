@@ -1,7 +1,10 @@
 """Assemble benchmarks/results/space_adaptation_seed0.json from the seed-0 runs and evaluations."""
 # The latent_hist run has since moved to outputs/reproduce_space/runs/latent_hist_seed0 (its phase-2 fits inside).
-import json, subprocess, sys
+import json
+import subprocess
+import sys
 from pathlib import Path
+
 from adaptgrasp.evaluation.robustness import load_eval, paired_difference
 from adaptgrasp.sim.bench import machine
 

@@ -1,11 +1,13 @@
 """Scripted aware oracle under candidate drifts: knobs read at reset (stale) vs recomputed every step (per-step e)."""
 import sys
+
 import gymnasium as gym
 import numpy as np
-from adaptgrasp.evaluation.evaluate import parse_drift, drift_option
-from adaptgrasp.sim.scripted import SpaceController
+
+from adaptgrasp.evaluation.evaluate import drift_option, parse_drift
 from adaptgrasp.sim.episodes import run_episode
-from adaptgrasp.sim.scripted import Oracle
+from adaptgrasp.sim.scripted import Oracle, SpaceController
+
 
 class PerStep(SpaceController):
     def act(self, env):

@@ -1,8 +1,12 @@
 """Aware oracle on light targets (mass 0.2) at horizon 30: outcomes by closing speed."""
-import collections, dataclasses, sys
+import collections
+import sys
+
 import gymnasium as gym
-from adaptgrasp.sim import space, scripted
+
+from adaptgrasp.sim import scripted, space
 from adaptgrasp.sim.scripted import SpaceController, run_episodes
+
 # (the task horizon is 30 since 47a3f46; this probe ran before that change with the horizon patched to 30)
 env = gym.make(space.TASK_ID, snapshot=False)
 for close in map(float, sys.argv[1:]):

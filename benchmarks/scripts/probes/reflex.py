@@ -1,8 +1,12 @@
 """Aware oracle with and without a slip reflex capped at the crushing ceiling, on the low cells (h30)."""
-import collections, json
+import collections
+import json
+
 import gymnasium as gym
+
 from adaptgrasp.sim import scripted
-from adaptgrasp.sim.scripted import SpaceController, run_episodes, CRUSH_MARGIN
+from adaptgrasp.sim.scripted import CRUSH_MARGIN, SpaceController, run_episodes
+
 
 class Reflex(SpaceController):
     def reset(self, env):
