@@ -3,7 +3,7 @@
 # beside the default-trained one, on the same episodes: third-party YCB and the flat/thin and small/irregular
 # families with the e-aware oracle paired, held-out seeds and families without it.
 set -u
-cd "$(dirname "$0")/../.."
+cd "$(dirname "$0")/../../.."
 source .venv/bin/activate
 N=outputs/reproduce_everyday/runs/latent_env_seed0
 B=outputs/reproduce_default/runs/latent_env_seed0

@@ -2,7 +2,7 @@
 # Seed 0 on the 30-step space task: phase 2 and latent_hist's evaluations in one lane, latent_env's and latent's in
 # the other (1,000 held-out episodes; the drift comparison 500).
 set -u
-cd "$(dirname "$0")/../.."
+cd "$(dirname "$0")/../../.."
 source .venv/bin/activate
 R=outputs/reproduce_space/runs
 H=outputs/adapt/latent_hist_seed0
