@@ -256,3 +256,15 @@ def test_the_flat_and_thin_families_are_an_object_set_of_their_own():
     families = {env.reset(seed=s)[1]["object_id"].split("/")[0] for s in range(12)}
     assert families and families <= set(FLAT_THIN_FAMILIES)
     env.close()
+
+
+def test_a_named_family_set_the_run_trained_on_is_flagged_as_its_training_shapes():
+    from adaptgrasp.sim.config import TaskConfig
+    from adaptgrasp.sim.objects import EVERYDAY_FAMILIES, FLAT_THIN_FAMILIES
+
+    everyday = TaskConfig(object_families=EVERYDAY_FAMILIES)
+    assert EvalSpec(objects="flat_thin").seen_in_training(everyday) == list(FLAT_THIN_FAMILIES)
+    assert EvalSpec(objects="flat_thin").seen_in_training(TaskConfig()) == []  # the default families: unseen
+    assert EvalSpec(objects="flat_thin").seen_in_training(
+        TaskConfig(object_families=EVERYDAY_FAMILIES, object_seeds=(500, 700))) == []  # other seeds: unseen
+    assert EvalSpec(objects="held_out_seeds").seen_in_training(everyday) == []

@@ -520,6 +520,9 @@ def _eval(cmd: Eval) -> int:
                 print(f"  {key} {row['bin']:<12} {row['episodes']:>5} episodes: policy {row['success']:.3f} "
                       f"[{row['ci95'][0]:.3f}, {row['ci95'][1]:.3f}], oracle {row['oracle_success']:.3f}, gap "
                       f"{row['gap']:+.3f} [{row['gap_ci95'][0]:+.3f}, {row['gap_ci95'][1]:+.3f}]")
+    if summary["families_seen_in_training"]:
+        print(f"note: the run trained on these shapes of {summary['families_seen_in_training']} (the same seeds); "
+              "--objects held_out_seeds evaluates unseen ones")
     if summary["skipped_meshes"]:
         print(f"skipped {len(summary['skipped_meshes'])} mesh file(s) it could not use (listed in summary.json):")
         for skipped in summary["skipped_meshes"]:

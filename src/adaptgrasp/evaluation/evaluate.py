@@ -233,6 +233,18 @@ class EvalSpec:
             return folder_of(self.objects)
         return Path(self.objects) if self.objects not in OBJECT_SETS and Path(self.objects).is_dir() else None
 
+    def seen_in_training(self, base) -> list[str]:
+        """The families of a named family set ('flat_thin', 'small_irregular') whose evaluated shapes the run's
+        training task `base` drew too (same families, overlapping seeds): there the set measures training shapes,
+        and 'held_out_seeds' the unseen ones."""
+        if self.objects not in ("flat_thin", "small_irregular"):
+            return []
+        overrides = self.task_overrides(base)
+        (start, stop), (train_start, train_stop) = overrides["object_seeds"], base.object_seeds
+        if start >= train_stop or train_start >= stop:
+            return []
+        return [f for f in overrides["object_families"] if f in base.object_families]
+
     def task_overrides(self, base) -> dict:
         """TaskConfig fields of this shift, on top of the run's training task `base`."""
         from adaptgrasp.grammar.dataset import HELD_OUT_OBJECT_SEEDS
@@ -462,6 +474,7 @@ def evaluate_run(run_dir, out_dir, spec: EvalSpec = EvalSpec(), progress: bool =
     summary = {"run": str(run), "variant": config.variant, "label": config.label, "seed": config.seed,
                "policy_step": int(policy.num_timesteps), "pinned_step": step, "train_config": config.to_dict(),
                **summarize(records, spec), "skipped_meshes": skipped,
+               "families_seen_in_training": spec.seen_in_training(base),
                "by_shape": shape_table(records, oracle)}
     if oracle is not None:
         summary["oracle_success_rate"] = float(np.mean([r["success"] for r in oracle]))
