@@ -260,7 +260,11 @@ def test_the_flat_and_thin_families_are_an_object_set_of_their_own():
 
 def test_a_named_family_set_the_run_trained_on_is_flagged_as_its_training_shapes():
     from adaptgrasp.sim.config import TaskConfig
-    from adaptgrasp.sim.objects import EVERYDAY_FAMILIES, FLAT_THIN_FAMILIES
+    from adaptgrasp.sim.objects import (
+        EVERYDAY_FAMILIES,
+        FLAT_THIN_FAMILIES,
+        HELD_OUT_FAMILIES,
+    )
 
     everyday = TaskConfig(object_families=EVERYDAY_FAMILIES)
     assert EvalSpec(objects="flat_thin").seen_in_training(everyday) == list(FLAT_THIN_FAMILIES)
@@ -268,3 +272,6 @@ def test_a_named_family_set_the_run_trained_on_is_flagged_as_its_training_shapes
     assert EvalSpec(objects="flat_thin").seen_in_training(
         TaskConfig(object_families=EVERYDAY_FAMILIES, object_seeds=(500, 700))) == []  # other seeds: unseen
     assert EvalSpec(objects="held_out_seeds").seen_in_training(everyday) == []
+    assert EvalSpec(objects="train").seen_in_training(everyday) == []
+    with_held_out = TaskConfig(object_families=(*EVERYDAY_FAMILIES, *HELD_OUT_FAMILIES))
+    assert EvalSpec(objects="held_out_families").seen_in_training(with_held_out) == list(HELD_OUT_FAMILIES)

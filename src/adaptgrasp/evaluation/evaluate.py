@@ -234,12 +234,12 @@ class EvalSpec:
         return Path(self.objects) if self.objects not in OBJECT_SETS and Path(self.objects).is_dir() else None
 
     def seen_in_training(self, base) -> list[str]:
-        """The families of a named family set ('flat_thin', 'small_irregular') whose evaluated shapes the run's
-        training task `base` drew too (same families, overlapping seeds): there the set measures training shapes,
-        and 'held_out_seeds' the unseen ones."""
-        if self.objects not in ("flat_thin", "small_irregular"):
-            return []
+        """The families of a named family set (e.g. 'flat_thin') whose evaluated shapes the run's training task
+        `base` drew too (same families, overlapping seeds): there the set measures training shapes, and
+        'held_out_seeds' the unseen ones."""
         overrides = self.task_overrides(base)
+        if "object_seeds" not in overrides:  # the training set itself, or a mesh folder
+            return []
         (start, stop), (train_start, train_stop) = overrides["object_seeds"], base.object_seeds
         if start >= train_stop or train_start >= stop:
             return []
