@@ -96,3 +96,28 @@ def test_the_everyday_preset_trains_and_fits_on_the_everyday_families(tmp_path):
     assert work["fit"].data.families == EVERYDAY_FAMILIES
     assert all(c.task_config().object_families == EVERYDAY_FAMILIES for _, c in work["runs"])
     assert [c.variant for _, c in work["runs"]] == ["latent_env"] * 3 + ["latent"] * 3
+
+
+def test_threads_cap_each_run_and_are_checked_before_any_work(tmp_path, monkeypatch):
+    from adaptgrasp.learning import train as train_module
+    from adaptgrasp.reproduce import reproduce, run_threads
+
+    with pytest.raises(ValueError, match=r"threads must lie in \[1, 64\], got 0"):
+        reproduce("smoke", tmp_path / "x", threads=0)
+    assert not (tmp_path / "x").exists()
+    assert run_threads(parallel=3, threads=None) >= 1  # the cores shared out
+    assert run_threads(parallel=1, threads=1) == 1
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_train(run, config, resume=False, progress=True, threads=2):
+        seen.append(threads)
+        raise Stop
+
+    monkeypatch.setattr(train_module, "train", fake_train)
+    with pytest.raises(Stop):  # the state variant needs no grammar, so training is the first work
+        reproduce("smoke", tmp_path / "y", variants=["state"], parallel=1, threads=1, progress=False)
+    assert seen == [1]

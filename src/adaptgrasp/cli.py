@@ -317,6 +317,9 @@ class Reproduce:
     parallel: int = 3
     """Training runs at a time, the cores shared out as torch threads (1: one after another with 2 threads); each
     writes runs/<name>.log."""
+    threads: int | None = None
+    """Torch threads of the grammar fit and of each training run (default: the cores shared out among the parallel
+    runs). Pass 1 to each of two calls that run side by side: two 2-thread calls on 2 cores run 10x slower."""
 
 
 Command = Union[
@@ -589,7 +592,7 @@ def _reproduce(cmd: Reproduce) -> int:
 
     started = time.perf_counter()
     result = reproduce(cmd.preset, cmd.out, variants=cmd.variants or None, seeds=cmd.seeds or None,
-                       parallel=cmd.parallel)
+                       parallel=cmd.parallel, threads=cmd.threads)
     print(result["summary_md"])
     minutes = (time.perf_counter() - started) / 60
     print(f"report in {result['report']} (this call: {minutes:.1f} min; a rerun skips what is done)")

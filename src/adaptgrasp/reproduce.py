@@ -9,6 +9,7 @@ Targets and grippers are procedural (built from their ids on demand), so there i
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 from dataclasses import dataclass
@@ -172,17 +173,24 @@ def launch_order(jobs: list[tuple[Path, TrainConfig]]) -> list[tuple[Path, Train
     return sorted(jobs, key=lambda job: job[1].variant != "visual")
 
 
-def _train_parallel(jobs: list[tuple[Path, TrainConfig]], parallel: int, progress: bool) -> None:
+def run_threads(parallel: int, threads: int | None) -> int:
+    """Torch threads per training run: `threads` when given, else the cores shared out among the parallel runs."""
+    import os
+
+    return threads or max(1, (os.cpu_count() or 2) // parallel)
+
+
+def _train_parallel(jobs: list[tuple[Path, TrainConfig]], parallel: int, progress: bool,
+                    threads: int | None = None) -> None:
     """Train `parallel` runs at a time, each a spawned process, the cores shared out as torch threads (on 2 cores,
     two 1-thread learners side by side: 50-52 steps/s each, ~1.4x the 72 of one 2-thread learner alone)."""
     import multiprocessing as mp
-    import os
     import time
 
     from tqdm import tqdm
 
     context = mp.get_context("spawn")
-    threads = max(1, (os.cpu_count() or 2) // parallel)  # the cores shared out among the runs
+    threads = run_threads(parallel, threads)
     pending, running = launch_order(jobs), []
     bar = tqdm(total=sum(c.total_steps for _, c in jobs), disable=not progress, desc="training", unit="step")
     done_steps = 0
@@ -214,9 +222,25 @@ def _train_parallel(jobs: list[tuple[Path, TrainConfig]], parallel: int, progres
         bar.close()
 
 
+@contextlib.contextmanager
+def _torch_threads(threads: int | None):
+    """torch's intra-op threads set to `threads` inside the block (None: left as they are)."""
+    import torch
+
+    before = torch.get_num_threads()
+    if threads:
+        torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def reproduce(preset: str = "default", out=None, variants=None, seeds=None, progress: bool = True,
-              parallel: int = 3) -> dict:
-    """Run a preset end to end; `parallel` training runs at a time (1: one after another, 2 torch threads)."""
+              parallel: int = 3, threads: int | None = None) -> dict:
+    """Run a preset end to end; `parallel` training runs at a time (1: one after another, 2 torch threads).
+    threads caps the torch threads of the grammar fit and of each run (default: the cores shared out), so that two
+    calls side by side do not oversubscribe the cores (measured: 10x slower each)."""
     from adaptgrasp.evaluation.report import report
     from adaptgrasp.grammar.train import fit
     from adaptgrasp.learning.adapt import MODULE_DIR, adapt
@@ -224,6 +248,8 @@ def reproduce(preset: str = "default", out=None, variants=None, seeds=None, prog
 
     if not 1 <= parallel <= 8:
         raise ValueError(f"parallel must lie in [1, 8], got {parallel}")
+    if threads is not None and not 1 <= threads <= 64:
+        raise ValueError(f"threads must lie in [1, 64], got {threads}")
     work = plan(preset, out, variants, seeds)
     _check_saved_runs(work["runs"], preset)
     root: Path = work["root"]
@@ -232,13 +258,14 @@ def reproduce(preset: str = "default", out=None, variants=None, seeds=None, prog
                                       "runs": [str(r.relative_to(root)) for r, _ in work["runs"]]})
     if any(c.encoder_artifact is not None for _, c in work["runs"]):
         if not all((work["grammar"] / "artifacts" / v / "hash.txt").exists() for v in ("latent", "latent_env")):
-            fit(work["grammar"], work["fit"], progress=progress)
+            with _torch_threads(threads):
+                fit(work["grammar"], work["fit"], progress=progress)
     todo = [(run, config) for run, config in work["runs"] if not _finished(run, config)]
     if parallel == 1:
         for run, config in todo:
-            train(run, config, resume=(run / "config.json").exists(), progress=progress)
+            train(run, config, resume=(run / "config.json").exists(), progress=progress, threads=threads or 2)
     else:
-        _train_parallel(todo, parallel, progress)
+        _train_parallel(todo, parallel, progress, threads)
     for run, config in work["runs"]:  # RMA's phase 2 of every latent_hist run (`adaptgrasp adapt`)
         if config.variant == "latent_hist" and not (run / MODULE_DIR / "adapt.json").exists():
             adapt(run, resume=(run / MODULE_DIR / "data.npz").exists(), progress=progress)
