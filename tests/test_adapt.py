@@ -22,7 +22,7 @@ from adaptgrasp.learning.variants import make_variant_env
 from adaptgrasp.sim.space import SPACE_TASK
 from adaptgrasp.sim.task import GraspLiftEnv
 
-SPACE = "adaptgrasp/GraspLiftSpace-v0"
+SPACE = "adaptgrasp/GraspLiftSpace-v1"
 
 
 @pytest.fixture(scope="module")

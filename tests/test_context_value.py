@@ -131,7 +131,7 @@ def test_bench_context_command_prints_and_writes_its_json(tmp_path, capsys, monk
 
 
 def test_the_space_family_searches_its_three_knobs_and_values_all_nine_entries():
-    result = value_of_context("adaptgrasp/GraspLiftSpace-v0", episodes=2, search_episodes=1, grid_episodes=1,
+    result = value_of_context("adaptgrasp/GraspLiftSpace-v1", episodes=2, search_episodes=1, grid_episodes=1,
                               progress=False)
     assert set(result["blind_setting"]) == {"squeeze", "lift_speed", "close_speed"}
     assert len(result["blind_search"]) == 44

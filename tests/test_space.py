@@ -1,4 +1,4 @@
-"""GraspLiftSpace-v0: the context's log scales, the commanded squeeze, the hold it needs, crushing, floating away."""
+"""GraspLiftSpace-v1: the context's log scales, the commanded squeeze, the hold it needs, crushing, floating away."""
 
 import math
 
@@ -9,7 +9,7 @@ import pytest
 import adaptgrasp  # noqa: F401  (registers the tasks)
 from adaptgrasp.sim import physics
 from adaptgrasp.sim.scripted import ScriptedSettings, SpaceController
-from adaptgrasp.sim.space import SPACE_TASK, TASK_ID
+from adaptgrasp.sim.space import SPACE_TASK, TASK_ID, TASK_ID_V0
 from adaptgrasp.sim.task import GraspLiftEnv
 
 HOLD_STILL_STEPS = 10
@@ -81,6 +81,37 @@ def _grasp_and_hold(env, seed, forced, hold_force):
         if terminated or truncated:
             break
     return info["is_grasped"] and info["failure"] is None, lifted - info["lift_height"]
+
+
+def _jaw_force_while_holding(task_id, seed, squeeze):
+    """Each jaw's force (its motor's reading, N) on a target held still 3 cm up with the force limit at `squeeze`,
+    and the target's width across the jaws (m)."""
+    env = gym.make(task_id, snapshot=False, horizon=200, force_sensing=True).unwrapped
+    controller = SpaceController("fixed", ScriptedSettings(squeeze=squeeze, lift_speed=0.3, close_speed=0.2))
+    obs, _ = env.reset(seed=seed, options={"physics": {"crush_strength": 1e6, "gravity_z": -1.62, "mu_obj": 1.0}})
+    controller.reset(env)
+    info = {"lift_height": 0.0}
+    while info["lift_height"] < 0.03:
+        obs, _, terminated, truncated, info = env.step(controller.act(env))
+        assert not (terminated or truncated), info["failure"]
+    for _ in range(HOLD_STILL_STEPS):
+        obs, *_ = env.step(controller.act(env) * np.array([0.0, 0.0, 0.0, 1.0, 1.0]))
+    width = float(env.gripper.max_aperture - 2.0 * env.data.qpos[env._finger_slice][0])
+    env.close()
+    return obs["force"][6:8], width
+
+
+def test_the_commanded_squeeze_is_delivered_by_stiff_jaws_and_capped_by_soft_ones():
+    # A position servo aimed at its closed end presses with at most stiffness x the travel left (half the target's
+    # width): v1's 5,000 N/m deliver the 20 N commanded, v0's 500 N/m only 250 N/m x the width (17 N on 6.7 cm).
+    capped = 0
+    for seed in (0, 1):
+        force, _ = _jaw_force_while_holding(TASK_ID, seed, 20.0)
+        assert np.allclose(force, 20.0, rtol=0.05), (seed, force)
+        force, width = _jaw_force_while_holding(TASK_ID_V0, seed, 20.0)
+        assert np.allclose(force, min(20.0, 500.0 * width / 2.0), rtol=0.1), (seed, force, width)
+        capped += bool(force.max() < 0.9 * 20.0)
+    assert capped  # seed 0's 6.7 cm target: 17 N
 
 
 def test_the_squeeze_that_holds_grows_with_weight_over_friction():

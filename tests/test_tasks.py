@@ -33,7 +33,7 @@ def test_a_space_run_trains_on_the_space_task_with_its_options():
     task = config.task_config()
     assert task == SPACE_TASK.replace(fill_discount=0.95, reward_weights=config.reward)
     assert TrainConfig().task_config() == task_config(GRASPLIFT)  # the default task is unchanged
-    assert "task.id=GraspLiftSpace-v0" in config.label  # never averaged with GraspLift-v0's runs
+    assert "task.id=GraspLiftSpace-v1" in config.label  # never averaged with GraspLift-v0's runs
 
 
 def test_dataset_config_of_grasplift_keeps_its_saved_form():

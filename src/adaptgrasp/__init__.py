@@ -1,6 +1,7 @@
 """adaptgrasp: environmentally-adaptive robotic grasping (MuJoCo), after "Towards Space-Based Environmentally-Adaptive
 Robotic Grasping". Importing the package registers the Gymnasium tasks `adaptgrasp/GraspLift-v0` (the paper's) and
-`adaptgrasp/GraspLiftSpace-v0` (Earth to near-microgravity, `sim.space`)."""
+`adaptgrasp/GraspLiftSpace-v1` (Earth to near-microgravity, `sim.space`; -v0, its first version with softer jaws,
+stays for the results measured on it)."""
 
 import os
 
@@ -18,9 +19,6 @@ if "adaptgrasp/GraspLift-v0" not in gymnasium.registry:
         max_episode_steps=None,  # the task truncates itself at TaskConfig.horizon
     )
 
-if "adaptgrasp/GraspLiftSpace-v0" not in gymnasium.registry:
-    gymnasium.register(
-        id="adaptgrasp/GraspLiftSpace-v0",
-        entry_point="adaptgrasp.sim.space:make_env",
-        max_episode_steps=None,
-    )
+for _id, _entry in (("adaptgrasp/GraspLiftSpace-v1", "make_env"), ("adaptgrasp/GraspLiftSpace-v0", "make_env_v0")):
+    if _id not in gymnasium.registry:
+        gymnasium.register(id=_id, entry_point=f"adaptgrasp.sim.space:{_entry}", max_episode_steps=None)

@@ -35,7 +35,7 @@ class Scripted:
     """Roll out the scripted oracle; print the success rate, failure breakdown and the physics of failures."""
 
     task: str = "adaptgrasp/GraspLift-v0"
-    """adaptgrasp/GraspLift-v0, or adaptgrasp/GraspLiftSpace-v0 (its controller: squeeze, lift and closing knobs)."""
+    """adaptgrasp/GraspLift-v0, or adaptgrasp/GraspLiftSpace-v1 (or its superseded -v0; their controller: squeeze, lift and closing knobs)."""
     episodes: int = 100
     mode: Literal["fixed", "adaptive", "reactive"] = "fixed"
     """fixed: one lift speed; adaptive: lift speed from e, the target's mass and the gripper's force limit;
@@ -149,7 +149,7 @@ class BenchContext:
     the e-aware oracle against the best e-blind setting and a reactive blind oracle, on the same seeded episodes."""
 
     task: str = "adaptgrasp/GraspLift-v0"
-    """The task's Gymnasium id: adaptgrasp/GraspLift-v0 or adaptgrasp/GraspLiftSpace-v0."""
+    """The task's Gymnasium id: adaptgrasp/GraspLift-v0, adaptgrasp/GraspLiftSpace-v1 (or its superseded -v0)."""
     episodes: int = 1000
     """Evaluation episodes (paired across the controllers)."""
     search_episodes: int = 300
@@ -189,7 +189,7 @@ class GrammarFit:
     seed: int = 0
     task: str = "adaptgrasp/GraspLift-v0"
     """The task whose episodes the grammar is fit on (its context e): adaptgrasp/GraspLift-v0 or
-    adaptgrasp/GraspLiftSpace-v0; a latent policy needs a fit on its own task."""
+    adaptgrasp/GraspLiftSpace-v1; a latent policy needs a fit on its own task."""
     families: tuple[str, ...] = ()
     """Target families of the training samples (default: the task's training families)."""
 
@@ -304,7 +304,7 @@ class Reproduce:
     """The main job: build what is missing (grammar artifacts), train every variant of a preset over its seeds, write
     the report; resumes where it stopped. Presets: smoke (every stage in minutes), default (latent_env and latent x 3
     seeds at 300k steps on the recommended configuration), space (latent_env, latent, latent_hist with its phase 2,
-    latent_window, state and state_blind x 3 seeds at 300k on adaptgrasp/GraspLiftSpace-v0), everyday (default's runs on flat, thin, small and irregular shapes
+    latent_window, state and state_blind x 3 seeds at 300k on adaptgrasp/GraspLiftSpace-v1), everyday (default's runs on flat, thin, small and irregular shapes
     too), paper (the paper's budgets, one seed each)."""
 
     preset: Literal["smoke", "default", "space", "everyday", "paper"] = "default"

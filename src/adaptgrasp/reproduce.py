@@ -67,7 +67,7 @@ PRESETS = {
         # No charge for lifting fast: the time budget fails slow lifts. With GraspLift-v0's lift_speed -3,
         # insufficient_lift grew to half of latent_env's episodes (0.27 at 60-80k); at 0, 0.05 (latent_env seed 0,
         # benchmarks/results/space_learning_seed0.json).
-        train={"reward": {"lift_speed": 0.0}}, grammar={}, task="adaptgrasp/GraspLiftSpace-v0",
+        train={"reward": {"lift_speed": 0.0}}, grammar={}, task="adaptgrasp/GraspLiftSpace-v1",
         description="the paper's claim on the space family (Earth to near-microgravity, where knowing e decides the "
                     "grasp): latent_env, latent, adaptation without e (latent_hist with its phase 2, latent_window) "
                     "and the privileged state with and without e, 3 seeds x 300k steps, with no lift-speed charge",

@@ -35,7 +35,7 @@ class TaskOptions:
     what `gym.make(id)` gives."""
 
     id: str = "adaptgrasp/GraspLift-v0"
-    """adaptgrasp/GraspLift-v0 or adaptgrasp/GraspLiftSpace-v0."""
+    """adaptgrasp/GraspLift-v0, adaptgrasp/GraspLiftSpace-v1 or its superseded -v0 (`sim.tasks.TASK_IDS`)."""
     randomize_physics: bool = True
     """Draw physics per episode from the task's ranges (False: nominal physics)."""
     object_families: tuple[str, ...] = ()
@@ -251,7 +251,7 @@ def _flat(d: dict, prefix: str = "") -> dict:
 
 def _short(value) -> str:
     if isinstance(value, str):
-        return value.removeprefix("adaptgrasp/")  # task ids: 'task.id=GraspLiftSpace-v0'
+        return value.removeprefix("adaptgrasp/")  # task ids: 'task.id=GraspLiftSpace-v1'
     return f"{value:g}" if isinstance(value, float) else str(value)
 
 

@@ -107,6 +107,10 @@ class TaskConfig:
     task."""
     squeeze_range: tuple[float, float] = (0.3, 30.0)
     """Jaw force limits (N) that squeeze -1 and +1 command."""
+    jaw_stiffness: float = 500.0
+    """Each jaw servo's position gain (N/m). A servo aimed at its closed end presses with at most this times the
+    travel left, half the target's width: at 500 N/m a 4 cm target gets ~10 N whatever the force limit, so a larger
+    squeeze is not delivered. A force-controlled gripper needs it stiff enough for squeeze_range's top."""
     target_mass: float | None = None
     """Every target's nominal mass (kg), so that mass_scale alone tells its mass; None: each target's own, drawn
     from its SizeLimits.mass_range."""
@@ -179,6 +183,8 @@ class TaskConfig:
         if self.target_mass is not None and not (isinstance(self.target_mass, (int, float))
                                                  and 0.001 <= self.target_mass <= 10):
             raise ValueError(f"target_mass must be None or lie in [0.001, 10] kg, got {self.target_mass!r}")
+        if not (isinstance(self.jaw_stiffness, (int, float)) and 50.0 <= self.jaw_stiffness <= 20_000.0):
+            raise ValueError(f"jaw_stiffness must lie in [50, 20000] N/m, got {self.jaw_stiffness!r}")
         if self.float_away is not None and not (isinstance(self.float_away, (int, float))
                                                 and 0.005 <= self.float_away <= 0.5):
             raise ValueError(f"float_away must be None or lie in [0.005, 0.5] m, got {self.float_away!r}")

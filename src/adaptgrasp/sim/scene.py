@@ -201,7 +201,7 @@ def _add_gripper(spec: mujoco.MjSpec, gripper: Gripper) -> list[str]:
     return names
 
 
-def _add_actuators(spec: mujoco.MjSpec, gripper: Gripper) -> None:
+def _add_actuators(spec: mujoco.MjSpec, gripper: Gripper, jaw_stiffness: float = FINGER_KP) -> None:
     # The jaws are mechanically coupled, as in real parallel grippers: they stay symmetric about the TCP, so a
     # pinched object is centred instead of drifting between two force-limited fingers.
     spec.add_equality(
@@ -221,7 +221,7 @@ def _add_actuators(spec: mujoco.MjSpec, gripper: Gripper) -> None:
             name=f"finger_{side}", target=f"finger_{side}_joint", trntype=mujoco.mjtTrn.mjTRN_JOINT,
             forcelimited=1, forcerange=(-gripper.grip_force, gripper.grip_force),
         )
-        act.set_to_position(kp=FINGER_KP)
+        act.set_to_position(kp=jaw_stiffness)
 
 
 def build_scene(
@@ -232,8 +232,10 @@ def build_scene(
     camera: CameraPose = CameraPose(),
     image_size: tuple[int, int] = (128, 128),
     sleep: bool = True,
+    jaw_stiffness: float = FINGER_KP,
 ) -> tuple[mujoco.MjModel, SceneHandles]:
-    """Compile the episode's scene. Returns the model (nominal physics) and its handles."""
+    """Compile the episode's scene. Returns the model (nominal physics) and its handles. jaw_stiffness: the jaw
+    servos' position gain (N/m, `TaskConfig.jaw_stiffness`)."""
     spec = mujoco.MjSpec()
     spec.modelname = "grasplift"
     spec.option.timestep = TIMESTEP
@@ -279,7 +281,7 @@ def build_scene(
         _add_object(spec, name, obj, placement, rgba=(0.45, 0.6, 0.35, 1))
         distractor_names.append(name)
     gripper_geoms = _add_gripper(spec, gripper)
-    _add_actuators(spec, gripper)
+    _add_actuators(spec, gripper, jaw_stiffness)
 
     objects = ["target", *distractor_names]
     material = {"table": MATERIAL_TABLE, **{g: MATERIAL_GRIPPER for g in gripper_geoms}}

@@ -1,4 +1,4 @@
-"""GraspLiftSpace-v0: the grasp-and-lift task from Earth to near-microgravity, where the context decides the grasp.
+"""GraspLiftSpace-v1: the grasp-and-lift task from Earth to near-microgravity, where the context decides the grasp.
 
 Everything of GraspLift-v0 holds (`sim.task`) except what follows.
 
@@ -12,7 +12,9 @@ Context (e, 9 entries)
 Mechanisms (each physical, none reads e; chosen by measurement: `benchmarks/results/context_value_space.json`)
     - A force-controlled gripper: the action's last entry is the squeeze, each jaw's force limit, 0.3 .. 30 N on a
       log scale (`TaskConfig.squeeze_action`). A two-pad hold needs 2 mu_pair F >= m (|g| + a): the squeeze that
-      holds grows with weight and lift acceleration over the pads' friction with the target.
+      holds grows with weight and lift acceleration over the pads' friction with the target. The jaw servos are
+      stiff (5,000 N/m, `TaskConfig.jaw_stiffness`), so the squeeze commanded is the squeeze delivered on any target
+      1.2 cm wide or more; GraspLift-v0's 500 N/m press with at most ~250 N/m x the target's width (10 N on 4 cm).
     - Fragile targets: a finger pressing on the target harder than its crushing force, averaged over a control step
       (50 ms, the mean of 100 Hz samples), breaks it (`crushed`). A first contact knocks for 2-6 ms at up to ~2.5x
       the squeeze; that spike is the soft contact's penetration recovery, set by its solver parameters, and judging
@@ -32,6 +34,11 @@ Mechanisms (each physical, none reads e; chosen by measurement: `benchmarks/resu
 
 Success is GraspLift-v0's, the same in every gravity: held by both pads and carried >= 8 cm above its rest pose for
 3 steps.
+
+GraspLiftSpace-v0 (`TASK_ID_V0`) is this task with GraspLift-v0's 500 N/m jaws, kept so that the results measured
+on it reproduce. Its jaws did not deliver a squeeze above ~10 N on most targets: the heavy, slippery Earth corner
+(mass_scale 5, mu_obj 0.05) capped every squeeze from 17 to 30 N at 0.60 of episodes, the pads pressing 4-12 N at the
+lift; with stiff jaws the aware oracle holds 0.95 of the same episodes (docs/space.md).
 """
 
 from __future__ import annotations
@@ -39,7 +46,10 @@ from __future__ import annotations
 from adaptgrasp.sim import physics as phys
 from adaptgrasp.sim.config import TaskConfig
 
-TASK_ID = "adaptgrasp/GraspLiftSpace-v0"
+TASK_ID = "adaptgrasp/GraspLiftSpace-v1"
+TASK_ID_V0 = "adaptgrasp/GraspLiftSpace-v0"
+JAW_STIFFNESS = 5000.0
+"""The jaw servos' position gain (N/m): 30 N, the squeeze range's top, from 6 mm of travel left (a 1.2 cm target)."""
 TARGET_MASS = 0.1
 """Nominal mass (kg) of every target of the space family."""
 FLOAT_AWAY = 0.05
@@ -54,8 +64,11 @@ SPACE_TASK = TaskConfig(
     target_mass=TARGET_MASS,
     float_away=FLOAT_AWAY,
     horizon=HORIZON,
+    jaw_stiffness=JAW_STIFFNESS,
 )
 """The space family's task: GraspLift-v0's defaults with the ranges and mechanisms of the module docstring."""
+SPACE_TASK_V0 = SPACE_TASK.replace(jaw_stiffness=500.0)
+"""GraspLiftSpace-v0: SPACE_TASK with GraspLift-v0's jaws (the module docstring's last paragraph)."""
 
 
 def make_env(config: TaskConfig | None = None, render_mode: str | None = None, **overrides):
@@ -63,3 +76,8 @@ def make_env(config: TaskConfig | None = None, render_mode: str | None = None, *
     from adaptgrasp.sim.task import GraspLiftEnv
 
     return GraspLiftEnv(config or SPACE_TASK, render_mode=render_mode, **overrides)
+
+
+def make_env_v0(config: TaskConfig | None = None, render_mode: str | None = None, **overrides):
+    """GraspLiftSpace-v0's env: SPACE_TASK_V0 with any TaskConfig overrides."""
+    return make_env(config or SPACE_TASK_V0, render_mode=render_mode, **overrides)

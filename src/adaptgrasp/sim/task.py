@@ -255,7 +255,8 @@ class GraspLiftEnv(gym.Env):
         distractors = [(self._target(d), p) for d, p in zip(distractor_entries, distractor_places)]
 
         model, handles = build_scene(
-            target, gripper, placement, distractors, camera, (cfg.sensor.height, cfg.sensor.width), cfg.sleep
+            target, gripper, placement, distractors, camera, (cfg.sensor.height, cfg.sensor.width), cfg.sleep,
+            cfg.jaw_stiffness,
         )
         data = mujoco.MjData(model)
         phys.apply(model, data, handles.physics, params)
