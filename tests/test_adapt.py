@@ -60,7 +60,7 @@ def test_the_estimate_at_step_t_reads_no_later_step():
         wrapper = EstimatedContext(env, None, record=True)
         obs, _ = wrapper.reset(seed=3)
         assert np.allclose(wrapper.collected[0][0][-size:], step_features(obs, np.zeros(5)))
-        for t in range(10):
+        for t in range(8):  # closing on nothing ends the episode (`missed`) from the 9th step
             action = np.full(5, 0.3 if t < 6 else tail, np.float32)
             obs, *_ = wrapper.step(action)
             assert np.allclose(wrapper.collected[-1][0][-size:], step_features(obs, action))
