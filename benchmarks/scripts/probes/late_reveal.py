@@ -8,6 +8,11 @@ physics, as in every run). Evaluate it afterwards with `reveal.py OUT --steps K 
 perfect estimator from step K would get with a policy that was trained to expect it.
 
     python benchmarks/scripts/probes/late_reveal.py OUT --reveal-step 16 [--seed 0] [--threads 1]
+    python benchmarks/scripts/probes/late_reveal.py OUT --reveal-step 16 --phase2            (RMA's phase 2)
+    python benchmarks/scripts/probes/late_reveal.py OUT --reveal-step 16 --evaluate DIR      (on its estimate)
+
+Phase 2 and the evaluation keep the reveal: the module's estimate (and, in DAgger's first iteration, the true e)
+reaches the policy from step K on, e = 0 before it, as the policy was trained; the module itself is unchanged.
 
 Resumable (run it again with the same arguments). The environments step in this process (a wrapper around the
 task does not reach the forkserver workers), which costs little beside the learner's updates.
@@ -27,6 +32,26 @@ from adaptgrasp.learning import train as train_module
 from adaptgrasp.reproduce import plan
 
 
+def _estimate_from(step: int) -> None:
+    """Every EstimatedContext in this process hands the policy e = 0 before control step `step`."""
+    from adaptgrasp.learning.adapt import EstimatedContext
+
+    observe, reset = EstimatedContext._observe, EstimatedContext.reset
+
+    def counted_reset(self, **kwargs):
+        self._t = -1
+        return reset(self, **kwargs)
+
+    def late_observe(self, obs, info, window):
+        self._t += 1
+        obs, info = observe(self, obs, info, window)
+        if self._t < step:
+            obs, info = {**obs, "e": np.zeros_like(obs["e"])}, {**info, "e": np.zeros_like(info["e"])}
+        return obs, info
+
+    EstimatedContext.reset, EstimatedContext._observe = counted_reset, late_observe
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("out")
@@ -34,6 +59,8 @@ def main():
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--total-steps", type=int, default=None, help="default: the preset's")
+    parser.add_argument("--phase2", action="store_true", help="fit the adaptation module on the trained policy")
+    parser.add_argument("--evaluate", metavar="DIR", help="evaluate it on its module's estimate (1,000 episodes)")
     parser.add_argument("--task", default="adaptgrasp/GraspLiftSpace-v0",
                         help="default: v0, the task of the latent_hist run the reveal probe measured")
     args = parser.parse_args()
@@ -44,6 +71,19 @@ def main():
     if args.total_steps is not None:
         config = dataclasses.replace(config, total_steps=args.total_steps)
     mask = np.ones(len(config.task_config().physics_ranges.names), bool)
+    if args.phase2 or args.evaluate:
+        _estimate_from(args.reveal_step)
+        if args.phase2:
+            from adaptgrasp.learning.adapt import MODULE_DIR, adapt
+
+            out = Path(args.out)
+            print(json.dumps(adapt(out, resume=(out / MODULE_DIR / "data.npz").exists(), progress=True).get("iterations")))
+        if args.evaluate:
+            from adaptgrasp.evaluation.evaluate import EvalSpec, evaluate_run
+
+            summary = evaluate_run(args.out, args.evaluate, EvalSpec(episodes=1000, e_mode="estimated"))
+            print(json.dumps({k: summary[k] for k in ("episodes", "success_rate", "success_ci95")}))
+        return
 
     def inner(env):
         return RevealAt(env, args.reveal_step, mask)
