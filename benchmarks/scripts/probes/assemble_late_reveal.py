@@ -1,6 +1,7 @@
 """Assemble benchmarks/results/space_probes/late_reveal.json (issue 53) from late_reveal.py's run, reveal.py's lines
 and the seed-0 evaluations of the space task (latent_env, latent and the original latent_hist on its estimate)."""
 import json
+from pathlib import Path
 
 import numpy as np
 
@@ -24,7 +25,7 @@ def main() -> None:
         i = rng.integers(0, len(keys), len(keys))
         boots.append((a[i].mean() - b[i].mean()) / (c[i].mean() - b[i].mean()))
     gap = (a.mean() - b.mean()) / (c.mean() - b.mean())
-    reveal = [json.loads(line) for line in open(f"{L}/reveal.jsonl")]
+    reveal = [json.loads(line) for line in Path(f"{L}/reveal.jsonl").read_text().splitlines()]
     at16 = next(r["success"] for r in reveal if r["reveal_step"] == 16)
     original = f"{E}/evals_more/latent_hist_estimated"
     versus = paired_difference([load_eval(f"{L}/estimated")], [load_eval(original)])
@@ -34,12 +35,12 @@ def main() -> None:
                 "with the same reveal, on the 1,000 held-out episodes of space_adaptation_seed0.json",
         "date": "2026-12-25", "machine": machine(),
         "commands": [
-            "python benchmarks/scripts/probes/late_reveal.py outputs/late_reveal/k16_seed0 --reveal-step 16   "
-            "(1 torch thread, beside two other runs; 108 min)",
+            ("python benchmarks/scripts/probes/late_reveal.py outputs/late_reveal/k16_seed0 --reveal-step 16   "
+             "(1 torch thread, beside two other runs; 108 min)"),
             "python benchmarks/scripts/probes/reveal.py outputs/late_reveal/k16_seed0 --episodes 1000 --steps 16 0 8 12 99",
             "python benchmarks/scripts/probes/late_reveal.py outputs/late_reveal/k16_seed0 --reveal-step 16 --phase2",
-            "python benchmarks/scripts/probes/late_reveal.py outputs/late_reveal/k16_seed0 --reveal-step 16 "
-            "--evaluate outputs/late_reveal/estimated",
+            ("python benchmarks/scripts/probes/late_reveal.py outputs/late_reveal/k16_seed0 --reveal-step 16 "
+             "--evaluate outputs/late_reveal/estimated"),
             "python benchmarks/scripts/probes/assemble_late_reveal.py",
         ],
         "baselines": {"latent_env": round(c.mean(), 4), "latent": round(b.mean(), 4), "episodes": len(keys)},
@@ -52,7 +53,7 @@ def main() -> None:
                                    "gap_recovered_ci": [round(float(v), 4) for v in np.percentile(boots, [2.5, 97.5])]},
         "minus_the_original_latent_hist_on_its_estimate": {"difference": round(versus["difference"], 4),
                                                           "ci95": [round(v, 4) for v in versus["ci95"]]},
-        "phase2_iterations": json.load(open(f"{L}/k16_seed0/adaptation/adapt.json"))["iterations"],
+        "phase2_iterations": json.loads(Path(f"{L}/k16_seed0/adaptation/adapt.json").read_text())["iterations"],
     }
     with open("benchmarks/results/space_probes/late_reveal.json", "w") as f:
         f.write(json.dumps(result, indent=1) + "\n")

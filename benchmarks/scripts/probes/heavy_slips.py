@@ -30,7 +30,7 @@ def main() -> None:
         obs, info = env.reset(seed=7_000_000 + i, options={"physics": CELL})
         u = env.unwrapped
         oracle.start(env)
-        h, pads, wrench = u.handles, set(int(g) for g in u.handles.finger_geoms), np.zeros(6)
+        h, pads, wrench = u.handles, {int(g) for g in u.handles.finger_geoms}, np.zeros(6)
         tilt, forces, done = None, [], False
         while not done:
             obs, _, terminated, truncated, info = env.step(oracle.act(obs))
@@ -40,7 +40,7 @@ def main() -> None:
             if tilt is None and all(u._pads_touching()):
                 angles = []
                 for k in range(u.data.ncon):
-                    geoms = set(int(g) for g in u.data.contact.geom[k])
+                    geoms = {int(g) for g in u.data.contact.geom[k]}
                     mujoco.mj_contactForce(u.model, u.data, k, wrench)
                     if h.target_geom in geoms and geoms & pads and wrench[0] > 0.5:
                         angles.append(math.degrees(math.asin(min(1.0, abs(u.data.contact.frame[k][2])))))
