@@ -14,7 +14,7 @@ from adaptgrasp.sim import physics as phys
 from adaptgrasp.sim import rewards
 from adaptgrasp.sim.grippers import GripperRanges
 from adaptgrasp.sim.objects import FAMILIES, TRAIN_FAMILIES
-from adaptgrasp.sim.scene import CameraPose
+from adaptgrasp.sim.scene import FINGER_KP, CameraPose
 from adaptgrasp.sim.snapshot import SensorConfig
 
 
@@ -107,7 +107,7 @@ class TaskConfig:
     task."""
     squeeze_range: tuple[float, float] = (0.3, 30.0)
     """Jaw force limits (N) that squeeze -1 and +1 command."""
-    jaw_stiffness: float = 500.0
+    jaw_stiffness: float = FINGER_KP
     """Each jaw servo's position gain (N/m). A servo aimed at its closed end presses with at most this times the
     travel left, half the target's width: at 500 N/m a 4 cm target gets ~10 N whatever the force limit, so a larger
     squeeze is not delivered. A force-controlled gripper needs it stiff enough for squeeze_range's top."""

@@ -35,7 +35,7 @@ PAD_SENSE_GAP = 0.001
 # armature below), which damps absolute velocity exactly as a position actuator's kv would.
 ARM_KP, ARM_KV, ARM_FORCE = 4000.0, 63.0, 80.0
 YAW_KP, YAW_KV = 5.0, 0.45
-FINGER_KP, FINGER_KV = 500.0, 12.0
+FINGER_KP, FINGER_KV = 500.0, 12.0  # FINGER_KP: GraspLift-v0's jaw stiffness (TaskConfig.jaw_stiffness's default)
 PALM_MASS, FINGER_MASS = 0.3, 0.05
 
 
@@ -201,7 +201,7 @@ def _add_gripper(spec: mujoco.MjSpec, gripper: Gripper) -> list[str]:
     return names
 
 
-def _add_actuators(spec: mujoco.MjSpec, gripper: Gripper, jaw_stiffness: float = FINGER_KP) -> None:
+def _add_actuators(spec: mujoco.MjSpec, gripper: Gripper, jaw_stiffness: float) -> None:
     # The jaws are mechanically coupled, as in real parallel grippers: they stay symmetric about the TCP, so a
     # pinched object is centred instead of drifting between two force-limited fingers.
     spec.add_equality(

@@ -67,7 +67,7 @@ SPACE_TASK = TaskConfig(
     jaw_stiffness=JAW_STIFFNESS,
 )
 """The space family's task: GraspLift-v0's defaults with the ranges and mechanisms of the module docstring."""
-SPACE_TASK_V0 = SPACE_TASK.replace(jaw_stiffness=500.0)
+SPACE_TASK_V0 = SPACE_TASK.replace(jaw_stiffness=TaskConfig().jaw_stiffness)
 """GraspLiftSpace-v0: SPACE_TASK with GraspLift-v0's jaws (the module docstring's last paragraph)."""
 
 
