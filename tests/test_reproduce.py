@@ -105,8 +105,9 @@ def test_threads_cap_each_run_and_are_checked_before_any_work(tmp_path, monkeypa
     with pytest.raises(ValueError, match=r"threads must lie in \[1, 64\], got 0"):
         reproduce("smoke", tmp_path / "x", threads=0)
     assert not (tmp_path / "x").exists()
-    assert run_threads(parallel=3, threads=None) >= 1  # the cores shared out
-    assert run_threads(parallel=1, threads=1) == 1
+    monkeypatch.setattr("os.cpu_count", lambda: 4)
+    assert [run_threads(p, None) for p in (1, 2, 3, 8)] == [4, 2, 1, 1]  # the cores shared out, at least one
+    assert run_threads(parallel=2, threads=1) == 1  # an explicit cap wins
 
     seen = []
 
