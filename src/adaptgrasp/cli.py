@@ -319,7 +319,7 @@ class Reproduce:
     writes runs/<name>.log."""
     threads: int | None = None
     """Torch threads of the grammar fit and of each training run (default: the cores shared out among the parallel
-    runs). Pass 1 to each of two calls that run side by side: two 2-thread calls on 2 cores run 10x slower."""
+    runs). Pass 1 to each of two calls that run side by side, so that together they use no more threads than cores."""
 
 
 Command = Union[

@@ -240,7 +240,7 @@ def reproduce(preset: str = "default", out=None, variants=None, seeds=None, prog
               parallel: int = 3, threads: int | None = None) -> dict:
     """Run a preset end to end; `parallel` training runs at a time (1: one after another, 2 torch threads).
     threads caps the torch threads of the grammar fit and of each run (default: the cores shared out), so that two
-    calls side by side do not oversubscribe the cores (measured: 10x slower each)."""
+    calls side by side do not oversubscribe the cores."""
     from adaptgrasp.evaluation.report import report
     from adaptgrasp.grammar.train import fit
     from adaptgrasp.learning.adapt import MODULE_DIR, adapt
