@@ -139,8 +139,9 @@ def main() -> None:
                 "paired where --oracle ran",
         "date": "2026-12-25", "machine": machine(),
         "commands": [
-            (f"adaptgrasp reproduce --preset everyday --variants latent_env --seeds {seeds_text}   (grammar, then "
-             "the runs; each run trained with 1 torch thread beside another run)"),
+            (f"adaptgrasp reproduce --preset everyday --variants latent_env --seeds {seeds_text} --threads 1   "
+             "(grammar, runs, report; seed 0 first, seeds 1 and 2 later side by side, each at 1 torch thread "
+             "through learning.train.train on the preset's plan, which is what --threads 1 runs)"),
             *[f"bash benchmarks/scripts/probes/everyday_evals.sh {s}" for s in seeds],
             ("python benchmarks/scripts/probes/iou_by_family.py outputs/reproduce_everyday/grammar "
              "outputs/reproduce_default/grammar"),
